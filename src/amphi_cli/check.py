@@ -1,0 +1,61 @@
+"""``amphi check SCENARIO``: validate, print the graph, L's eigenvalues, the γ bounds, the linkage residual."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from amphi_cli.common import load
+from amphi_formation.scenario import Scenario, gamma_warning
+from amphi_sim.world import rigs_for
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("check", help="validate a scenario and print its graph, eigenvalues and γ bound")
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario key")
+    p.set_defaults(func=run)
+
+
+def describe(sc: Scenario) -> str:
+    """The text ``check`` prints."""
+    g = sc.graph
+    lines = [f"scenario {sc.name}: {sc.n} robots ({len(sc.controlled)} controlled), {sc.m} edges, "
+             f"{sc.samples} samples of {sc.dt:g} s, sensing {sc.sensing}, trigger {sc.trigger.policy}", "",
+             "edges (head <- tail, sensed by; target e^e in metres):"]
+    targets = sc.target_edges()
+    for l, (e, v) in enumerate(zip(sc.edges, targets, strict=True)):
+        lines.append(f"  {l + 1:>3}: {e.head} <- {e.tail}  sensed by {e.sensed_by}  "
+                     f"e^e = ({v[0]:+.3f}, {v[1]:+.3f}, {v[2]:+.3f})")
+    roots = [sc.ids[r] for r in g.roots()]
+    lines += ["", f"directed spanning tree: yes (roots: {', '.join(map(str, roots))})",
+              "Laplacian L = D̄ Dᵀ:"]
+    lines += ["  " + " ".join(f"{x:+5.1f}" for x in row) for row in g.laplacian]
+    eig = g.eigenvalues
+    shown = [f"{z.real:.3f}" if abs(z.imag) < 1e-12 else f"{z.real:.3f}{z.imag:+.3f}j" for z in eig]
+    lines += [f"eigenvalues of L: {', '.join(shown)}",
+              f"gamma bound (correct, omega*min Re(lambda_i>=2)/2): {g.gamma_bound(sc.omega):.3f} 1/s",
+              f"gamma rate limit (omega*min Re(lambda_i>=2)): {g.gamma_rate_limit(sc.omega):.3f} 1/s",
+              f"gamma bound as printed in the paper (max Re(lambda_i>=2)/2): {g.gamma_bound_printed():.3f} 1/s",
+              f"gamma = {sc.trigger.gamma:g} 1/s"]
+    residual, _ = sc.linkage_residual()
+    lines.append(f"linkage consistency residual: {residual:.2e} m")
+    if sc.sensing == "stereo":
+        for rtype in sorted({r.type for r in sc.robots}):
+            rigs = rigs_for(sc, rtype)
+            fovs = ", ".join(f"yaw {np.degrees(r.yaw_offset):.0f}° hfov {np.degrees(r.hfov):.0f}°" for r in rigs)
+            lines.append(f"robot type {rtype}: {len(rigs)} stereo rig(s): {fovs}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = load(args.scenario, args.set)
+    print(describe(sc))
+    why = gamma_warning(sc)
+    if why:
+        opt = "opted in by the scenario" if sc.allow_gamma_above_bound else \
+            "simulate/run refuse it without --allow-gamma-above-bound"
+        print(f"warning: trigger.gamma {why} ({opt})", file=sys.stderr)
+    return 0

@@ -1,0 +1,50 @@
+"""Shared CLI plumbing: one-line errors with exit status 2, scenario loading with --set overrides."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import yaml
+
+from amphi_formation.scenario import Scenario, ScenarioError, load_scenario
+from amphi_sim.world import rigs_for
+
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def fail(message: str) -> NoReturn:
+    print(f"amphi: error: {message}", file=sys.stderr)
+    raise SystemExit(EXIT_USAGE)
+
+
+def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
+    """``--set key=value`` pairs; values are parsed as YAML scalars/lists (``0.3``, ``[1, 2, 0]``, ``null``)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise CliError(f"--set {item!r}: expected key=value")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise CliError(f"--set {key}: cannot parse value {value!r}") from exc
+    return out
+
+
+def load(path: str, sets: Sequence[str] | None = None) -> Scenario:
+    """Load and validate a scenario (with overrides), or fail with the field that is wrong."""
+    try:
+        sc = load_scenario(Path(path), parse_sets(sets))
+        if sc.sensing == "stereo":  # rigs are validated by the sensing model that will use them
+            for rtype in {r.type for r in sc.robots}:
+                rigs_for(sc, rtype)
+        return sc
+    except ScenarioError as exc:
+        raise CliError(f"{path}: {exc}") from exc

@@ -1,0 +1,105 @@
+"""``amphi simulate SCENARIO``: the batch engine, one run or a parameter sweep with a progress bar."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from amphi_cli.common import CliError, load, parse_sets
+from amphi_formation.metrics import format_table
+from amphi_formation.scenario import require_gamma_ok
+from amphi_sim.engine import run_batch
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("simulate", help="run a scenario in the batch engine (no ROS)")
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scenario key, e.g. trigger.sigma=0.3")
+    p.add_argument("--sweep", action="append", metavar="KEY=A:B:N",
+                   help="sweep a key over N values from A to B (repeat for a grid)")
+    p.add_argument("--json", metavar="FILE", help="write the summary (or the sweep table) as JSON")
+    p.add_argument("--allow-gamma-above-bound", action="store_true",
+                   help="run even if trigger.gamma is not below the correct bound")
+    p.set_defaults(func=run)
+
+
+def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
+    """``key=a:b:n`` → (key, n values from a to b)."""
+    out = []
+    for item in items:
+        try:
+            key, rng = item.split("=", 1)
+            a, b, n = rng.split(":")
+            values = np.linspace(float(a), float(b), int(n))
+        except ValueError as exc:
+            raise CliError(f"--sweep {item!r}: expected key=start:stop:count, e.g. trigger.sigma=0.1:0.5:5") from exc
+        if int(n) < 1:
+            raise CliError(f"--sweep {item!r}: count must be at least 1")
+        out.append((key.strip(), values))
+    return out
+
+
+def progress(done: int, total: int, started: float) -> None:
+    """A one-line progress bar on stderr."""
+    width = 30
+    filled = int(width * done / total)
+    elapsed = time.monotonic() - started
+    eta = elapsed / done * (total - done) if done else 0.0
+    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, "
+                     f"{elapsed:.1f} s elapsed, ~{eta:.1f} s left")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.sweep:
+        return run_sweep(args)
+    sc = load(args.scenario, args.set)
+    require_gamma_ok(sc, args.allow_gamma_above_bound)
+    started = time.perf_counter()
+    result = run_batch(sc)
+    result.summary.extra["wall time"] = f"{time.perf_counter() - started:.2f} s (batch engine)"
+    print(format_table(result.summary))
+    if args.json:
+        Path(args.json).write_text(result.summary.to_json())
+    return 0
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    axes = parse_sweep(args.sweep)
+    base = parse_sets(args.set)
+    grid = np.stack(np.meshgrid(*[v for _, v in axes], indexing="ij"), axis=-1).reshape(-1, len(axes))
+    load(args.scenario, args.set)  # fail fast on the base scenario
+    rows: list[dict[str, Any]] = []
+    started = time.monotonic()
+    for done, point in enumerate(grid, start=1):
+        overrides = dict(base)
+        overrides.update({key: float(v) for (key, _), v in zip(axes, point, strict=True)})
+        sc = load(args.scenario, [f"{k}={v}" for k, v in overrides.items()])
+        require_gamma_ok(sc, args.allow_gamma_above_bound)
+        s = run_batch(sc).summary
+        rows.append({**{key: float(v) for (key, _), v in zip(axes, point, strict=True)},
+                     "reduction": {r.robot: r.reduction for r in s.robots},
+                     "events": s.total_events, "max_final_error_m": max(e.final_error_m for e in s.edges),
+                     "min_distance_m": s.min_distance_m})
+        progress(done, len(grid), started)
+    keys = [k for k, _ in axes]
+    robots = list(rows[0]["reduction"]) if rows else []
+    header = " ".join(f"{k:>16}" for k in keys) + " " + " ".join(f"{'red. r' + str(r):>9}" for r in robots) + \
+        f" {'events':>7} {'max final |de| [m]':>18} {'min dist [m]':>12}"
+    print(header)
+    for row in rows:
+        print(" ".join(f"{row[k]:>16.4g}" for k in keys) + " " +
+              " ".join(f"{100 * row['reduction'][r]:>8.1f}%" for r in robots) +
+              f" {row['events']:>7} {row['max_final_error_m']:>18.3e} {row['min_distance_m']:>12.3f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+    return 0

@@ -1,0 +1,77 @@
+"""QoS profiles of the amphi wire contract (DESIGN.md §4).
+
+Every function returns a fresh :class:`rclpy.qos.QoSProfile` (profiles are mutable), so callers may adjust
+one without affecting others. Publisher and subscriber of a topic must use the same function.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+STEREO_LOCKSTEP_DEPTH = 100
+"""Queue depth of stereo clouds in lockstep (reliable: the sim waits on the robots, nothing may drop)."""
+STEREO_REALTIME_DEPTH = 5
+"""Queue depth of stereo clouds in realtime (best effort, like rclpy's sensor-data profile)."""
+
+
+def _keep_last(
+    depth: int,
+    reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE,
+    durability: DurabilityPolicy = DurabilityPolicy.VOLATILE,
+) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=reliability,
+        durability=durability,
+    )
+
+
+def latched_qos() -> QoSProfile:
+    """Reliable, transient local, keep last 1: ``/formation/start`` and ``/formation/links``."""
+    return _keep_last(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def stereo_qos(lockstep: bool) -> QoSProfile:
+    """Stereo clouds: reliable keep-last 100 in lockstep, best-effort keep-last 5 in realtime."""
+    if lockstep:
+        return _keep_last(STEREO_LOCKSTEP_DEPTH)
+    return _keep_last(STEREO_REALTIME_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def event_qos() -> QoSProfile:
+    """Reliable, transient local, keep last 10: a (re)started head receives the edge's last events.
+
+    Depth 10 rather than 1 so that a live subscriber (sim, recorder) that has not acknowledged one event
+    before the next is written still receives both; a late joiner applies them in order, ending on the last.
+    """
+    return _keep_last(10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def cmd_qos() -> QoSProfile:
+    """Reliable, keep last 100: ``/robot{i}/cmd_vel``."""
+    return _keep_last(100)
+
+
+def pose_qos() -> QoSProfile:
+    """Reliable, keep last 100: ``/robot{i}/pose`` (ground truth)."""
+    return _keep_last(100)
+
+
+def diagnostics_qos() -> QoSProfile:
+    """Reliable, keep last 50: ``/diagnostics``."""
+    return _keep_last(50)
+
+
+def markers_qos() -> QoSProfile:
+    """Reliable, keep last 5: ``/sim/markers``."""
+    return _keep_last(5)
+
+
+def clock_qos() -> QoSProfile:
+    """Best effort, volatile, keep last 1: ``/clock``.
+
+    rclpy 7.1.6 has no ``qos_profile_clock`` constant; this is the profile rclpy's ``TimeSource`` subscribes
+    to ``/clock`` with (and rclcpp's ``ClockQoS``), so every ``use_sim_time`` node matches it.
+    """
+    return _keep_last(1, reliability=ReliabilityPolicy.BEST_EFFORT)

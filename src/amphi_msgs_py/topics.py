@@ -1,0 +1,160 @@
+"""Topic names, frame names and the topic list of the amphi wire contract (DESIGN.md §4).
+
+Robot ids are positive ints; robot ``i`` is named ``robot{i}``, its body frame is ``robot{i}/base_link`` and
+all of its topics live under ``/robot{i}``.  This module is the only place these strings are spelled.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+from typing import Any, NamedTuple, SupportsIndex
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Float64MultiArray, Header
+from visualization_msgs.msg import MarkerArray
+
+from amphi_msgs_py import qos
+
+WORLD_FRAME = "world"
+"""Fixed frame of ground-truth poses (metres, radians)."""
+
+CLOCK = "/clock"
+"""rosgraph_msgs/Clock, sim time published by the sim."""
+START = "/formation/start"
+"""std_msgs/Header, latched: stamp = t0 of the trigger threshold decay, frame_id = scenario name."""
+LINKS = "/formation/links"
+"""std_msgs/Float64MultiArray, latched: link states alpha_1 [rad], beta_1 [m], alpha_2, beta_2, ..."""
+DIAGNOSTICS = "/diagnostics"
+"""diagnostic_msgs/DiagnosticArray from every node."""
+MARKERS = "/sim/markers"
+"""visualization_msgs/MarkerArray from the sim."""
+
+_ROBOT_NAME_RE = re.compile(r"robot([1-9][0-9]*)")
+_EVENT_TOPIC_RE = re.compile(r"/robot([1-9][0-9]*)/edges/robot([1-9][0-9]*)/event")
+
+
+def _robot_id(i: Any) -> int:
+    """Return ``i`` as an int if it is a positive integer (bool excluded), else raise ValueError."""
+    if isinstance(i, bool):
+        raise ValueError(f"robot id must be a positive int, got {i!r}")
+    try:
+        value = i.__index__()
+    except (AttributeError, TypeError):
+        raise ValueError(f"robot id must be a positive int, got {i!r}") from None
+    if value < 1:
+        raise ValueError(f"robot id must be a positive int, got {i!r}")
+    return int(value)
+
+
+def robot_name(i: SupportsIndex) -> str:
+    """Name of robot ``i`` (``robot{i}``); also the frame_id of an event sensed by robot ``i``."""
+    return f"robot{_robot_id(i)}"
+
+
+def parse_robot_name(name: str) -> int | None:
+    """Inverse of :func:`robot_name`: the id in ``robot{i}``, or None if not a canonical robot name."""
+    m = _ROBOT_NAME_RE.fullmatch(name)
+    return int(m.group(1)) if m else None
+
+
+def base_frame(i: SupportsIndex) -> str:
+    """Body frame of robot ``i`` (``robot{i}/base_link``): stereo points and cmd_vel are expressed in it."""
+    return f"{robot_name(i)}/base_link"
+
+
+def parse_base_frame(frame_id: str) -> int | None:
+    """Inverse of :func:`base_frame`: the robot id of ``robot{i}/base_link``, or None."""
+    head, sep, tail = frame_id.partition("/")
+    if not sep or tail != "base_link":
+        return None
+    return parse_robot_name(head)
+
+
+def stereo_topic(i: SupportsIndex) -> str:
+    """``/robot{i}/stereo/points``: one PointCloud2 per camera sample with every robot robot ``i`` detects."""
+    return f"/{robot_name(i)}/stereo/points"
+
+
+def event_topic(head: SupportsIndex, tail: SupportsIndex) -> str:
+    """``/robot{head}/edges/robot{tail}/event``: Vector3Stamped Delta e of edge head <- tail at its events."""
+    h, t = _robot_id(head), _robot_id(tail)
+    if h == t:
+        raise ValueError(f"an edge needs two distinct robots, got head = tail = {h}")
+    return f"/robot{h}/edges/robot{t}/event"
+
+
+def parse_event_topic(name: str) -> tuple[int, int] | None:
+    """Inverse of :func:`event_topic`: ``(head, tail)``, or None if not a canonical event topic."""
+    m = _EVENT_TOPIC_RE.fullmatch(name)
+    if m is None:
+        return None
+    head, tail = int(m.group(1)), int(m.group(2))
+    if head == tail:
+        return None
+    return head, tail
+
+
+def cmd_vel_topic(i: SupportsIndex) -> str:
+    """``/robot{i}/cmd_vel``: TwistStamped velocity command [m/s] in ``robot{i}/base_link``."""
+    return f"/{robot_name(i)}/cmd_vel"
+
+
+def pose_topic(i: SupportsIndex) -> str:
+    """``/robot{i}/pose``: PoseStamped ground truth in ``world`` (sim -> recorder only)."""
+    return f"/{robot_name(i)}/pose"
+
+
+def type_name(msg_type: type) -> str:
+    """ROS 2 type string of a generated message class, e.g. ``'geometry_msgs/msg/Vector3Stamped'``."""
+    package = msg_type.__module__.split(".", 1)[0]
+    return f"{package}/msg/{msg_type.__name__}"
+
+
+class TopicSpec(NamedTuple):
+    """One topic of the contract: name, ROS type string, python message class, publisher QoS."""
+
+    name: str
+    type_name: str
+    msg_type: type
+    qos: QoSProfile
+
+
+def _spec(name: str, msg_type: type, profile: QoSProfile) -> TopicSpec:
+    return TopicSpec(name, type_name(msg_type), msg_type, profile)
+
+
+def all_topics(
+    robot_ids: Iterable[SupportsIndex],
+    edges: Iterable[tuple[SupportsIndex, SupportsIndex]],
+    *,
+    lockstep: bool = True,
+) -> list[TopicSpec]:
+    """Every topic of a run (for a recorder), in a stable order without duplicates.
+
+    ``robot_ids``: ids of all robots (controlled and scripted); ``edges``: ``(head, tail)`` pairs.
+    ``lockstep`` selects the stereo QoS. Each entry unpacks as ``(topic, type_string, msg_class, qos)``.
+    """
+    ids = sorted({_robot_id(i) for i in robot_ids})
+    specs = [
+        _spec(CLOCK, Clock, qos.clock_qos()),
+        _spec(START, Header, qos.latched_qos()),
+        _spec(LINKS, Float64MultiArray, qos.latched_qos()),
+        _spec(DIAGNOSTICS, DiagnosticArray, qos.diagnostics_qos()),
+        _spec(MARKERS, MarkerArray, qos.markers_qos()),
+    ]
+    for i in ids:
+        specs.append(_spec(stereo_topic(i), PointCloud2, qos.stereo_qos(lockstep)))
+        specs.append(_spec(cmd_vel_topic(i), TwistStamped, qos.cmd_qos()))
+        specs.append(_spec(pose_topic(i), PoseStamped, qos.pose_qos()))
+    seen: set[str] = set()
+    for head, tail in edges:
+        name = event_topic(head, tail)
+        if name not in seen:
+            seen.add(name)
+            specs.append(_spec(name, Vector3Stamped, qos.event_qos()))
+    return specs

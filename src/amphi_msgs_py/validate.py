@@ -1,0 +1,204 @@
+"""Validation of incoming messages (DESIGN.md §4): pure checks returning None if OK, else a short reason.
+
+Reasons are the constants below (stable snake_case strings), so callers can count rejects by reason with a
+:class:`RejectCounter` and publish them in diagnostics. A rejected message must never reach the controller.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Collection
+
+import numpy as np
+import numpy.typing as npt
+from sensor_msgs.msg import PointCloud2
+
+from amphi_msgs_py.convert import cloud_layout_error, cloud_to_points
+from amphi_msgs_py.topics import parse_base_frame
+
+BAD_SHAPE = "bad_shape"
+"""A vector or array does not have the expected shape."""
+NONFINITE = "nonfinite"
+"""A value is NaN or infinite."""
+TOO_LARGE = "too_large"
+"""A vector's Euclidean norm exceeds the plausible maximum."""
+STALE = "stale"
+"""A stamp is older than the allowed age."""
+FUTURE = "future"
+"""A stamp lies further in the future than allowed."""
+BAD_FRAME = "bad_frame"
+"""frame_id is not the expected one."""
+BAD_LAYOUT = "bad_layout"
+"""A PointCloud2 lacks the contract's fields (x, y, z FLOAT64, id UINT32) or has an inconsistent size."""
+UNKNOWN_ID = "unknown_id"
+"""A detected robot id is not a robot of the scenario."""
+SELF_ID = "self_id"
+"""A robot reports having detected itself."""
+DUPLICATE_ID = "duplicate_id"
+"""The same robot appears twice in one sample's cloud (ambiguous measurement)."""
+BAD_LINKS = "bad_links"
+"""A link-state message has the wrong number of links or a non-positive length."""
+
+REASONS: tuple[str, ...] = (
+    BAD_SHAPE,
+    NONFINITE,
+    TOO_LARGE,
+    STALE,
+    FUTURE,
+    BAD_FRAME,
+    BAD_LAYOUT,
+    UNKNOWN_ID,
+    SELF_ID,
+    DUPLICATE_ID,
+    BAD_LINKS,
+)
+"""Every reason a check in this module can return."""
+
+
+def check_vector(v: npt.ArrayLike, max_norm: float) -> str | None:
+    """``v`` (3,) [m or m/s]: finite and ``||v||_2 <= max_norm``. Reasons: bad_shape, nonfinite, too_large."""
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (3,):
+        return BAD_SHAPE
+    if not np.isfinite(a).all():
+        return NONFINITE
+    with np.errstate(over="ignore"):  # a norm that overflows to inf is too large, not an error
+        norm = float(np.linalg.norm(a))
+    if norm > max_norm:
+        return TOO_LARGE
+    return None
+
+
+def check_stamp(
+    stamp_ns: int,
+    now_ns: int,
+    max_age_ns: int | None,
+    max_future_ns: int | None = 0,
+) -> str | None:
+    """Freshness: stale if ``now - stamp > max_age_ns``, future if ``stamp - now > max_future_ns``.
+
+    All in integer nanoseconds of the node's clock (sim time under ``use_sim_time``); None disables a bound.
+    """
+    if max_future_ns is not None and stamp_ns - now_ns > max_future_ns:
+        return FUTURE
+    if max_age_ns is not None and now_ns - stamp_ns > max_age_ns:
+        return STALE
+    return None
+
+
+def check_frame(frame_id: str, expected: str | Collection[str]) -> str | None:
+    """``frame_id`` equals ``expected`` (or is one of a collection of accepted frames). Reason: bad_frame."""
+    ok = frame_id == expected if isinstance(expected, str) else frame_id in expected
+    return None if ok else BAD_FRAME
+
+
+def check_points(
+    ids: npt.ArrayLike,
+    xyz: npt.ArrayLike,
+    known_ids: Collection[int],
+    max_norm: float,
+    self_id: int | None = None,
+) -> str | None:
+    """Decoded detections: ids (k,) known, unique, not self_id; xyz (k, 3) finite, row norms <= max_norm.
+
+    Reasons: bad_shape, nonfinite, too_large, self_id, unknown_id, duplicate_id. k = 0 is valid.
+    """
+    ids_a = np.asarray(ids)
+    xyz_a = np.asarray(xyz, dtype=np.float64)
+    if ids_a.ndim != 1 or xyz_a.shape != (ids_a.shape[0], 3):
+        return BAD_SHAPE
+    if not np.isfinite(xyz_a).all():
+        return NONFINITE
+    with np.errstate(over="ignore"):
+        too_large = xyz_a.size > 0 and float(np.linalg.norm(xyz_a, axis=1).max()) > max_norm
+    if too_large:
+        return TOO_LARGE
+    if self_id is not None and bool((ids_a == self_id).any()):
+        return SELF_ID
+    known = np.fromiter((int(i) for i in known_ids), dtype=np.int64)
+    if not np.isin(ids_a, known).all():
+        return UNKNOWN_ID
+    if np.unique(ids_a).size != ids_a.size:
+        return DUPLICATE_ID
+    return None
+
+
+def check_cloud(
+    msg: PointCloud2,
+    expected_frame: str,
+    known_ids: Collection[int],
+    max_norm: float,
+    self_id: int | None = None,
+) -> str | None:
+    """A stereo cloud: frame, layout (see ``convert.cloud_layout_error``), then :func:`check_points`.
+
+    ``self_id`` defaults to the robot of ``expected_frame`` (``robot{i}/base_link``). ``max_norm`` [m] bounds
+    each relative position. Reasons: bad_frame, bad_layout, then those of :func:`check_points`.
+    The stamp is not checked here: use :func:`check_stamp` on ``msg.header.stamp``.
+    """
+    if msg.header.frame_id != expected_frame:
+        return BAD_FRAME
+    if cloud_layout_error(msg) is not None:
+        return BAD_LAYOUT
+    if self_id is None:
+        self_id = parse_base_frame(expected_frame)
+    ids, xyz = cloud_to_points(msg)
+    return check_points(ids, xyz, known_ids, max_norm, self_id)
+
+
+def check_links(states: npt.ArrayLike, n_links: int | None = None) -> str | None:
+    """Link states (L, 2) rows (alpha [rad], beta [m]): finite, beta > 0, L == n_links if given.
+
+    Reasons: bad_shape, nonfinite, bad_links.
+    """
+    a = np.asarray(states, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 2:
+        return BAD_SHAPE
+    if not np.isfinite(a).all():
+        return NONFINITE
+    if (n_links is not None and a.shape[0] != n_links) or bool((a[:, 1] <= 0.0).any()):
+        return BAD_LINKS
+    return None
+
+
+class RejectCounter:
+    """Counts rejected inputs per reason (for diagnostics).
+
+    >>> c = RejectCounter()
+    >>> c.ok(check_vector([0.0, 0.0, 9.0], max_norm=5.0))
+    False
+    >>> c.as_dict(), c.total
+    ({'too_large': 1}, 1)
+    """
+
+    def __init__(self) -> None:
+        self._counts: Counter[str] = Counter()
+
+    def add(self, reason: str | None, n: int = 1) -> None:
+        """Count ``n`` rejects for ``reason``; ``None`` (accepted) is ignored."""
+        if reason is not None:
+            self._counts[reason] += n
+
+    def ok(self, reason: str | None) -> bool:
+        """True if ``reason`` is None (accept); otherwise count the reject and return False."""
+        self.add(reason)
+        return reason is None
+
+    def __getitem__(self, reason: str) -> int:
+        return self._counts[reason]
+
+    @property
+    def total(self) -> int:
+        """Number of rejects over all reasons."""
+        return sum(self._counts.values())
+
+    def as_dict(self) -> dict[str, int]:
+        """Counts per reason (only reasons seen), sorted by reason."""
+        return dict(sorted(self._counts.items()))
+
+    def reset(self) -> None:
+        """Forget all counts."""
+        self._counts.clear()
+
+    def __repr__(self) -> str:
+        return f"RejectCounter({self.as_dict()})"

@@ -1,0 +1,56 @@
+"""``amphi check`` and ``amphi simulate`` outputs on the paper scenarios."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from amphi_cli.main import main
+from amphi_sim.engine import run_batch
+from conftest import CONFIG
+
+
+def test_check_paper_fig8(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", str(CONFIG / "paper_fig8.yaml")]) == 0
+    out, err = capsys.readouterr()
+    assert "eigenvalues of L: 0.000, 0.382, 1.000, 2.618" in out
+    assert "gamma bound (correct, omega*min Re(lambda_i>=2)/2): 0.172 1/s" in out
+    assert "gamma bound as printed in the paper (max Re(lambda_i>=2)/2): 1.309 1/s" in out
+    assert "warning: trigger.gamma 0.4 is not below the bound" in err
+
+
+def test_check_paper_tuned_has_no_warning(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", str(CONFIG / "paper_tuned.yaml")]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_simulate_json_is_the_batch_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str], paper_fig8) -> None:  # type: ignore[no-untyped-def]
+    out_json = tmp_path / "s.json"
+    assert main(["simulate", str(CONFIG / "paper_fig8.yaml"), "--json", str(out_json)]) == 0
+    table = capsys.readouterr().out
+    data = json.loads(out_json.read_text())
+    expected = run_batch(paper_fig8).summary
+    assert [e["events"] for e in data["edges"]] == [e.events for e in expected.edges]
+    assert [r["updates"] for r in data["robots"]] == [r.updates for r in expected.robots]
+    for r in expected.robots:
+        assert f"{100 * r.reduction:.1f}%" in table
+    assert "min pairwise distance" in table
+
+
+def test_gamma_opt_in_flag(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["simulate", str(CONFIG / "paper_fig8.yaml"), "--set", "allow_gamma_above_bound=false"]
+    assert main(args) == 2
+    assert "--allow-gamma-above-bound" in capsys.readouterr().err
+    assert main([*args, "--allow-gamma-above-bound"]) == 0
+
+
+def test_sweep_prints_grid(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    out_json = tmp_path / "sweep.json"
+    assert main(["simulate", str(CONFIG / "paper_fig8.yaml"), "--set", "duration=5", "--sweep",
+                 "trigger.sigma=0.2:0.4:2", "--json", str(out_json)]) == 0
+    captured = capsys.readouterr()
+    assert "2/2 runs" in captured.err
+    rows = json.loads(out_json.read_text())
+    assert [r["trigger.sigma"] for r in rows] == [0.2, 0.4]

@@ -1,0 +1,41 @@
+"""Metrics on hand-built event logs and trajectories."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from amphi_formation.metrics import TargetChange, format_table, min_pair_distance, summarize
+
+
+def test_metrics_by_hand() -> None:
+    # 3 robots (2 controlled), 2 edges: 0<-1 (sensed by 0), 1<-2 (sensed by 0); N = 10
+    events = np.zeros((10, 2), dtype=bool)
+    events[[0, 1, 5], 0] = True
+    events[[0, 5, 9], 1] = True
+    positions = np.zeros((11, 3, 3))
+    positions[:, 1, 0] = 1.0
+    positions[:, 2, 0] = 3.0
+    positions[4, 2, 0] = 1.2  # closest approach: robots 2 and 3 (ids) 0.2 m apart at k = 4
+    s = summarize("t", [1, 2, 3], [0, 1], [1, 2], [0, 0], [0, 1], events, positions,
+                  [TargetChange(0, np.array([[-1.0, 0, 0], [-2.0, 0, 0]]))], dt=0.1, radius=0.15)
+    e0, e1 = s.edges
+    assert (e0.events, e1.events) == (3, 3)
+    assert e0.min_inter_event_s == pytest.approx(0.1) and e0.back_to_back == 1
+    assert e1.min_inter_event_s == pytest.approx(0.4) and e1.back_to_back == 0
+    assert e0.final_error_m == 0.0 and e1.final_error_m == 0.0
+    r0, r1 = s.robots
+    assert (r0.updates, r0.reduction, r0.event_messages) == (3, 0.7, 6)
+    assert (r1.updates, r1.reduction, r1.event_messages) == (3, 0.7, 0)
+    assert s.min_distance_m == pytest.approx(0.2) and s.min_distance_pair == (2, 3)
+    assert s.min_distance_time_s == pytest.approx(0.4)
+    assert "COLLISION" in format_table(s)
+
+
+def test_min_pair_distance_over_all_pairs() -> None:
+    rng = np.random.default_rng(0)
+    pos = rng.normal(size=(7, 5, 3))
+    d, k, (a, b) = min_pair_distance(pos)
+    brute = min((np.linalg.norm(pos[t, i] - pos[t, j]), t, i, j) for t in range(7) for i in range(5)
+                for j in range(i + 1, 5))
+    assert d == pytest.approx(brute[0]) and (k, a, b) == brute[1:]

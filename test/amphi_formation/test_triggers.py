@@ -1,0 +1,56 @@
+"""Trigger policies: thresholds and firing rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from amphi_formation.triggers import EdgeTrigger, TriggerParams
+
+
+def params(policy: str, **kw: float) -> TriggerParams:
+    return TriggerParams(policy, np.array([0.5, 0.2]), kw.get("gamma", 0.4), np.array([0.05, 0.05]),
+                         kw.get("theta", 1.0), kw.get("eta_decay", 1.0), kw.get("eta0", 0.0))
+
+
+def test_exponential_threshold_uses_sample_time() -> None:
+    trig = EdgeTrigger(params("exponential"), dt=0.05)
+    np.testing.assert_allclose(trig.threshold(0), [0.5, 0.2])
+    np.testing.assert_allclose(trig.threshold(20), [0.5 * np.exp(-0.4), 0.2 * np.exp(-0.4)])  # t = 1 s
+
+
+def test_exponential_fires_at_threshold_and_first_sample() -> None:
+    trig = EdgeTrigger(params("exponential"), dt=0.05)
+    first = np.array([True, False])
+    np.testing.assert_array_equal(trig.fires(0, np.array([0.0, 0.0]), first), [True, False])
+    np.testing.assert_array_equal(trig.fires(0, np.array([0.5, 0.1999]), np.zeros(2, bool)), [True, False])
+
+
+def test_mixed_has_a_floor() -> None:
+    trig = EdgeTrigger(params("mixed"), dt=0.05)
+    late = 10_000  # e^{-γt} ≈ 0: only c0 remains
+    assert trig.threshold(late) == pytest.approx([0.05, 0.05])
+    np.testing.assert_array_equal(trig.fires(late, np.array([0.049, 0.051]), np.zeros(2, bool)), [False, True])
+    # the pure exponential rule would fire on any noise by then
+    assert EdgeTrigger(params("exponential"), dt=0.05).fires(late, np.array([0.001, 0.001]), np.zeros(2, bool)).all()
+
+
+def test_periodic_always_fires() -> None:
+    assert EdgeTrigger(params("periodic"), dt=0.05).fires(3, np.zeros(2), np.zeros(2, bool)).all()
+
+
+def test_dynamic_absorbs_short_spikes() -> None:
+    trig = EdgeTrigger(params("dynamic", eta0=0.01), dt=0.05)
+    thr = trig.threshold(0)
+    spike = thr + 0.005  # above the static threshold, but η covers it once
+    assert not trig.fires(0, spike, np.zeros(2, bool)).any()
+    for k in range(1, 200):  # sustained excess drains η and then fires
+        fired = trig.fires(k, trig.threshold(k) + 0.05, np.zeros(2, bool))
+        if fired.all():
+            break
+    assert fired.all()
+
+
+def test_unknown_policy() -> None:
+    with pytest.raises(ValueError, match="policy"):
+        EdgeTrigger(params("sometimes"), dt=0.05)

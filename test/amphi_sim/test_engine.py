@@ -1,0 +1,91 @@
+"""The batch engine against closed forms and the paper scenario's symmetries."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from amphi_formation.scenario import Scenario, load_scenario
+from amphi_sim.engine import run_batch
+from conftest import CONFIG
+
+
+def periodic_no_apf(**sets: object) -> Scenario:
+    return load_scenario(CONFIG / "paper_fig8.yaml",
+                         {"trigger.policy": "periodic", "apf.variant": "off", **sets})
+
+
+def test_periodic_without_apf_is_the_affine_map() -> None:
+    sc = periodic_no_apf()
+    g, ee, dt, omega = sc.graph, sc.target_edges(), sc.dt, sc.omega
+    Dbar3 = np.kron(g.in_incidence, np.eye(3))
+    DT3 = np.kron(g.incidence.T, np.eye(3))
+    p = sc.initial_positions().reshape(-1)
+    expected = [p]
+    for _ in range(sc.samples):
+        p = p - dt * omega * Dbar3 @ (DT3 @ p - ee.reshape(-1))
+        expected.append(p)
+    result = run_batch(sc)
+    np.testing.assert_allclose(result.positions.reshape(sc.samples + 1, -1), np.array(expected), atol=1e-12)
+    assert result.events.all()  # periodic: every edge, every sample
+    assert all(r.reduction == 0.0 for r in result.summary.robots)
+
+
+def test_paper_fig8_antisymmetric_edges_fire_together(paper_fig8: Scenario) -> None:
+    result = run_batch(paper_fig8)
+    # edge 1 = 1<-2, edge 3 = 2<-1: Δe are exact negatives, so ‖δ‖ is identical and so are the events
+    np.testing.assert_array_equal(result.events[:, 0], result.events[:, 2])
+    assert result.events[0].all()  # every edge fires at its first sample
+    s = result.summary
+    assert max(e.final_error_m for e in s.edges) < 1e-3
+    assert s.min_distance_m > 2 * paper_fig8.apf.r
+
+
+def test_paper_tuned_converges_and_saves(paper_tuned: Scenario) -> None:
+    s = run_batch(paper_tuned).summary
+    assert max(e.final_error_m for e in s.edges) < 1e-3
+    assert s.min_distance_m > 2 * paper_tuned.apf.r
+    assert all(r.reduction > 0.9 for r in s.robots)
+
+
+def test_reduction_definition_matches_event_log(paper_fig8: Scenario) -> None:
+    result = run_batch(paper_fig8)
+    heads = paper_fig8.edge_set.heads
+    for r, i in zip(result.summary.robots, paper_fig8.controlled, strict=True):
+        U = int(result.events[:, heads == i].any(axis=1).sum())
+        assert r.updates == U and r.reduction == 1 - U / paper_fig8.samples
+
+
+def test_table1_order_delays_the_command_one_sample() -> None:
+    design = run_batch(periodic_no_apf())
+    table1 = run_batch(periodic_no_apf(order="table1"))
+    np.testing.assert_array_equal(table1.commands[0], 0.0)  # no event value yet when the first command goes out
+    np.testing.assert_allclose(table1.commands[1], design.commands[0], atol=1e-15)
+
+
+def test_remote_sensing_arrives_one_sample_later() -> None:
+    local = run_batch(periodic_no_apf())
+    remote = run_batch(periodic_no_apf(**{"edges[1].sensed_by": 1}))  # 3<-2 measured by robot 1
+    assert remote.summary.edges[1].sensed_by == 1
+    b3 = 2  # robot 3's row among controlled robots
+    np.testing.assert_array_equal(remote.commands[0, b3], 0.0)  # the event is still on the wire at k = 0
+    assert not np.allclose(remote.positions[-1], local.positions[-1] + 1.0)
+    assert max(e.final_error_m for e in remote.summary.edges) < 1e-3
+    assert remote.summary.robots[0].event_messages == local.summary.robots[0].event_messages + remote.summary.samples
+
+
+def test_scripted_linear_target_moves() -> None:
+    sc = load_scenario(CONFIG / "paper_tuned.yaml",
+                       {"robots[3].path": {"kind": "linear", "velocity": [0.05, 0.0, 0.0]}})
+    result = run_batch(sc)
+    np.testing.assert_allclose(result.positions[-1, 3], [6.0 + 0.05 * sc.duration, 6.0, 0.0])
+
+
+def test_reshape_schedule_changes_targets() -> None:
+    # triangle -> line 2, 1, 3 (1 m spacing) at t = 20 s; link states [alpha, beta] in link order
+    line = [[np.pi / 2, 1], [np.pi / 2, 2], [np.pi / 2, 1], [0, 1]]
+    sc = load_scenario(CONFIG / "paper_tuned.yaml", {"formation.schedule": [{"time": 20.0, "states": line}]})
+    result = run_batch(sc)
+    assert len(result.changes) == 2 and result.changes[1].start == 2000
+    np.testing.assert_allclose(result.changes[1].targets[:3], [[1, 0, 0], [2, 0, 0], [-1, 0, 0]], atol=1e-12)
+    assert max(e.final_error_m for e in result.summary.edges) < 1e-2
+    assert result.events[2000].any()  # the new shape fires events at once
