@@ -25,6 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--sweep", action="append", metavar="KEY=A:B:N",
                    help="sweep a key over N values from A to B (repeat for a grid)")
     p.add_argument("--json", metavar="FILE", help="write the summary (or the sweep table) as JSON")
+    p.add_argument("--plots", metavar="DIR", help="write the run's PNG plots into DIR")
     p.add_argument("--allow-gamma-above-bound", action="store_true",
                    help="run even if trigger.gamma is not below the correct bound")
     p.set_defaults(func=run)
@@ -70,6 +71,12 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(result.summary))
     if args.json:
         Path(args.json).write_text(result.summary.to_json())
+    if args.plots:
+        from amphi_cli.plots import RunRecord, write_all  # matplotlib only when asked for
+
+        rec = RunRecord(sc, result.positions, result.events, None, result.commands, result.changes)
+        for path in write_all(rec, Path(args.plots)):
+            print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
