@@ -1,0 +1,85 @@
+"""What the amphi nodes share: the ``main`` skeleton (init, spin, shutdown), lean publishers/subscriptions and a
+wall-clock timer."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
+
+from amphi_formation.scenario import ScenarioError
+
+STEADY = ClockType.STEADY_TIME
+# rclpy's executor rebuilds its wait set in Python from every entity of the node at every wake-up, so the nodes
+# keep their entity count small: no default QoS-event handlers (each publisher and subscription would add two
+# waitables; an incompatible QoS shows up instead as a topic that never matches, in the readiness status) and no
+# parameter services (parameters are read once, at start). Measured here: ~25 % less executor time per message.
+QUIET_PUB = PublisherEventCallbacks(use_default_callbacks=False)
+QUIET_SUB = SubscriptionEventCallbacks(use_default_callbacks=False)
+NODE_OPTIONS = {"start_parameter_services": False}
+
+
+class RunnableNode(Protocol):
+    """A node that says when it is finished (``finished``) and with which exit status."""
+
+    finished: bool
+    exit_code: int
+
+
+def publisher(node: Node, msg_type: type, topic: str, profile: QoSProfile) -> Publisher:
+    """``node.create_publisher`` without the default QoS-event handlers."""
+    return node.create_publisher(msg_type, topic, profile, event_callbacks=QUIET_PUB)
+
+
+def subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None],
+                 profile: QoSProfile) -> Subscription:
+    """``node.create_subscription`` without the default QoS-event handlers."""
+    return node.create_subscription(msg_type, topic, callback, profile, event_callbacks=QUIET_SUB)
+
+
+def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Timer:
+    """A timer on the steady clock: runs at wall-clock rate whatever ``use_sim_time`` says."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=STEADY))
+
+
+def run_node(make: Callable[[], Node], argv: Sequence[str] | None) -> int:
+    """``rclpy.init(args=argv)``, build the node, spin until it has finished or shut down; returns the exit status.
+
+    A ``ScenarioError`` (or ``ValueError`` from a bad parameter) while building gives one line on stderr and 2.
+    SIGINT/SIGTERM end the spin with ExternalShutdownException/KeyboardInterrupt: exit 0.
+    """
+    rclpy.init(args=list(argv) if argv is not None else sys.argv)
+    node: Node | None = None
+    executor = SingleThreadedExecutor()
+    try:
+        try:
+            node = make()
+        except (ScenarioError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        executor.add_node(node)
+        runnable: RunnableNode = node  # type: ignore[assignment]
+        while not runnable.finished:
+            executor.spin_once()  # no timeout: a timeout would allocate an rcl timer per call
+        return runnable.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except Exception:
+        if not rclpy.ok():  # e.g. a publish that raced the shutdown of the context by SIGINT/SIGTERM
+            return 0
+        raise
+    finally:
+        executor.shutdown(timeout_sec=0.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

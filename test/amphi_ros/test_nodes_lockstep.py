@@ -1,0 +1,294 @@
+"""A lockstep ROS run (1 sim + n robot processes on localhost) equals the batch engine bit for bit.
+
+The test plays the orchestrator: it waits for every node's ``ready`` diagnostics, then publishes the latched
+``/formation/start``, and waits for the sim to write its summary and exit.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from amphi_formation.scenario import Scenario, load_scenario
+from amphi_msgs_py import qos, topics
+from amphi_msgs_py.convert import start_msg
+from amphi_ros.params import node_params, write_params
+from amphi_sim.engine import run_batch
+from conftest import CONFIG
+
+READY_TIMEOUT_S = 60.0
+RUN_TIMEOUT_S = 240.0
+
+
+@dataclass
+class Observed:
+    """Messages seen on one topic."""
+
+    count: int = 0
+    last: object | None = None
+
+    def add(self, msg: object) -> None:
+        self.count += 1
+        self.last = msg
+
+
+def ros_env(domain_id: int) -> dict[str, str]:
+    return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id))
+
+
+def stop(procs: list[subprocess.Popen[bytes]]) -> dict[int, str]:
+    """SIGINT, then SIGTERM, then SIGKILL, each process by its PID; returns pid -> what ended it, and when."""
+    ended: dict[int, str] = {}
+    t0 = time.monotonic()
+    for sig, grace in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        alive = [p for p in procs if p.poll() is None]
+        for p in alive:
+            os.kill(p.pid, sig)
+        deadline = time.monotonic() + grace
+        for p in alive:
+            with suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+            if p.poll() is not None:
+                ended[p.pid] = f"{sig.name} after {time.monotonic() - t0:.1f} s"
+    return ended
+
+
+@contextmanager
+def orchestrator_node(domain_id: int) -> Iterator[tuple[Node, SingleThreadedExecutor, dict[str, str],
+                                                        dict[str, dict[str, str]]]]:
+    """A node in this process on the run's domain; yields (node, executor, latest state per status name,
+    latest values per status name)."""
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process's participant too (DESIGN §6)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node("test_orchestrator", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    states: dict[str, str] = {}
+    values: dict[str, dict[str, str]] = {}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            values[status.name] = {kv.key: kv.value for kv in status.values}
+            if "state" in values[status.name]:
+                states[status.name] = values[status.name]["state"]
+
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, qos.diagnostics_qos())
+    try:
+        yield node, executor, states, values
+    finally:
+        executor.shutdown(timeout_sec=0.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def run_lockstep(sc: Scenario, scenario_file: Path, run_dir: Path, profile_dir: Path | None = None,
+                 mode: str = "lockstep", sim_params: dict[str, object] | None = None,
+                 observed: dict[str, Observed] | None = None
+                 ) -> tuple[dict[str, float], dict[str, dict[str, str]]]:
+    """Run the scenario as processes; returns timings and every node's last diagnostics values.
+
+    Raises AssertionError with the node logs on failure. With ``profile_dir`` every node runs under cProfile and
+    writes ``<profile_dir>/<node>.prof``; ``mode`` and ``sim_params`` (extra sim parameters) serve realtime runs.
+    ``observed``: topics to subscribe before the nodes start (type and QoS from ``amphi_msgs_py.topics.all_topics``),
+    filled with their message count and last message.
+    """
+    domain_id = random.randint(100, 230)
+    env = ros_env(domain_id)
+    cmds = {"/sim": ["-m", "amphi_ros.sim_node", "--ros-args", "--params-file",
+                     str(write_params(run_dir / "params" / "sim.yaml", "/sim",
+                                      {**node_params(scenario_file, None, mode, run_dir), **(sim_params or {})}))]}
+    for i in sc.controlled:
+        rid = sc.ids[i]
+        name = f"/{topics.robot_name(rid)}/robot"
+        params = write_params(run_dir / "params" / f"robot{rid}.yaml", name,
+                              node_params(scenario_file, rid, mode, run_dir))
+        cmds[name] = ["-m", "amphi_ros.robot_node", "--ros-args", "--params-file", str(params),
+                      "-r", f"__ns:=/{topics.robot_name(rid)}"]
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    stems = {name: name.strip("/").replace("/", "_") for name in cmds}
+    logs = {name: run_dir / f"{stem}.log" for name, stem in stems.items()}
+    for name, args in cmds.items():
+        prefix = ["-m", "cProfile", "-o", str(profile_dir / f"{stems[name]}.prof")] if profile_dir else []
+        cmds[name] = [sys.executable, *prefix, *args]
+
+    def failure(what: str) -> str:
+        text = [what]
+        for name, proc in procs.items():
+            text.append(f"--- {name} (rc {proc.poll()}):\n{logs[name].read_text()[-3000:]}")
+        return "\n".join(text)
+
+    try:
+        with orchestrator_node(domain_id) as (node, executor, states, values):
+            es = sc.edge_set
+            edges = [(sc.ids[h], sc.ids[t]) for h, t in zip(es.heads.tolist(), es.tails.tolist(), strict=True)]
+            for spec in topics.all_topics(sc.ids, edges, lockstep=mode == "lockstep"):
+                if observed is not None and spec.name in observed:
+                    node.create_subscription(spec.msg_type, spec.name, observed[spec.name].add, spec.qos)
+            t_spawn = time.monotonic()
+            for name, cmd in cmds.items():
+                with logs[name].open("wb") as log:
+                    procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+            deadline = time.monotonic() + READY_TIMEOUT_S
+            while not all(states.get(name) == "ready" for name in cmds):
+                assert time.monotonic() < deadline, failure(f"not ready after {READY_TIMEOUT_S} s: {states}")
+                assert all(p.poll() is None for p in procs.values()), failure("a node exited before the start")
+                executor.spin_once(timeout_sec=0.05)
+            t_ready = time.monotonic()
+            start_pub = node.create_publisher(Header, topics.START, qos.latched_qos())
+            start_pub.publish(start_msg(0, sc.name))
+            sim = procs["/sim"]
+            deadline = time.monotonic() + RUN_TIMEOUT_S
+            while sim.poll() is None:
+                assert time.monotonic() < deadline, failure(f"the sim did not finish in {RUN_TIMEOUT_S} s")
+                executor.spin_once(timeout_sec=0.05)
+            t_done = time.monotonic()
+            while not all(states.get(name) == "done" for name in cmds if name != "/sim"):  # robots' final counts
+                assert time.monotonic() < t_done + 5.0, failure(f"robots not done: {states}")
+                executor.spin_once(timeout_sec=0.05)
+            assert sim.returncode == 0, failure(f"the sim exited with {sim.returncode}")
+            assert all(p.poll() is None for name, p in procs.items() if name != "/sim"), failure("a robot died")
+    finally:
+        ended = stop(list(procs.values()))
+    for name, proc in procs.items():
+        if name != "/sim":
+            assert proc.returncode == 0, failure(f"{name} exited with {proc.returncode}: {ended.get(proc.pid)}")
+    return {"ready_s": t_ready - t_spawn, "run_s": t_done - t_ready}, dict(values)
+
+
+def assert_equals_batch(sc: Scenario, run_dir: Path) -> dict[str, object]:
+    batch = run_batch(sc)
+    ros = json.loads((run_dir / "summary.json").read_text())
+    extra = ros.pop("extra")
+    expected = json.loads(batch.summary.to_json())
+    expected.pop("extra")
+    assert [e["events"] for e in ros["edges"]] == [e.events for e in batch.summary.edges]
+    assert [r["updates"] for r in ros["robots"]] == [r.updates for r in batch.summary.robots]
+    assert [r["reduction"] for r in ros["robots"]] == [r.reduction for r in batch.summary.robots]
+    np.testing.assert_array_equal(np.load(run_dir / "events.npy"), batch.events)
+    positions = np.load(run_dir / "positions.npy")
+    np.testing.assert_allclose(positions[-1], batch.positions[-1], rtol=0.0, atol=1e-9)
+    np.testing.assert_array_equal(positions, batch.positions)  # in fact bit-identical
+    assert ros == expected
+    assert extra["events_complete"] is True
+    assert extra["rejected_inputs"] == {}
+    return extra
+
+
+def assert_clean(diagnostics: dict[str, dict[str, str]]) -> None:
+    """No node rejected an input, no robot missed a sample or applied a remote event late."""
+    for name, values in diagnostics.items():
+        assert values["rejected"] == "0", (name, values)
+        if name != "/sim":
+            assert values["late_remote_events"] == "0" and values["held_samples"] == "0", (name, values)
+
+
+def scenario_variant(tmp_path: Path, base: str, overrides: dict[str, object]) -> tuple[Scenario, Path]:
+    """The base scenario with overrides, written to a file the nodes can load."""
+    sc = load_scenario(CONFIG / base, overrides)
+    path = tmp_path / f"{sc.name}_variant.yaml"
+    path.write_text(yaml.safe_dump(sc.raw, sort_keys=False))
+    return load_scenario(path), path
+
+
+@pytest.mark.timeout(300)
+def test_lockstep_paper_fig8_equals_batch(tmp_path: Path, record_property: pytest.RecordProperty) -> None:
+    scenario_file = CONFIG / "paper_fig8.yaml"
+    sc = load_scenario(scenario_file)
+    timing, diagnostics = run_lockstep(sc, scenario_file, tmp_path)
+    assert_clean(diagnostics)
+    extra = assert_equals_batch(sc, tmp_path)
+    record_property("ready_s", round(timing["ready_s"], 2))
+    record_property("sim_per_wall", extra["sim_per_wall"])
+
+
+# A reshape at run time (sim -> /formation/links -> robots) and an edge sensed by a robot other than its head
+# (its events travel robot 1 -> robot 3 over the network and apply at the head's next sample).
+RESHAPE_AND_REMOTE = {
+    "edges[1].sensed_by": 1,
+    "formation.schedule": [{"time": 12.0, "states": [["3*pi/4", "sqrt(2)"], ["pi/2", 1.5], ["pi/4", "sqrt(2)"],
+                                                    [0.0, 1.0]]}],
+}
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize(("base", "overrides"), [
+    pytest.param("stereo_triangle.yaml", {}, id="stereo-noise-fov-yaw"),
+    pytest.param("paper_fig8.yaml", RESHAPE_AND_REMOTE, id="reshape-and-remote-event"),
+])
+def test_lockstep_variants_equal_batch(tmp_path: Path, base: str, overrides: dict[str, object]) -> None:
+    if not (CONFIG / base).exists():
+        pytest.skip(f"{base} not in config/")
+    sc, path = scenario_variant(tmp_path, base, overrides)
+    _, diagnostics = run_lockstep(sc, path, tmp_path)
+    assert_clean(diagnostics)
+    assert_equals_batch(sc, tmp_path)
+
+
+@pytest.mark.timeout(300)
+def test_realtime_paper_fig8_converges_and_counts(tmp_path: Path) -> None:
+    """Realtime (4x wall speed here): not bit-exact, but the formation converges and held/late are reported."""
+    scenario_file = CONFIG / "paper_fig8.yaml"
+    sc = load_scenario(scenario_file)
+    observed = {topics.MARKERS: Observed(), topics.CLOCK: Observed(), topics.pose_topic(4): Observed()}
+    _, diagnostics = run_lockstep(sc, scenario_file, tmp_path, mode="realtime", sim_params={"realtime_factor": 4.0},
+                                  observed=observed)
+    ros = json.loads((tmp_path / "summary.json").read_text())
+    assert ros["samples"] == sc.samples
+    assert ros["extra"]["mode"] == "realtime" and ros["extra"]["events_complete"] is True
+    assert set(ros["extra"]["held_commands"]) == {str(sc.ids[i]) for i in sc.controlled}
+    assert set(ros["extra"]["late_commands"]) == set(ros["extra"]["held_commands"])
+    assert max(e["final_error_m"] for e in ros["edges"]) < 1e-2
+    assert ros["min_distance_m"] > sc.apf.r  # realtime on a loaded machine holds commands: only no deep overlap
+    for name, values in diagnostics.items():
+        assert values["state"] == "done", (name, values)
+    # the observer topics are published once someone subscribes: markers ~5 Hz sim time, clock and poses per sample
+    assert observed[topics.MARKERS].count > 0.5 * sc.duration * 5
+    assert observed[topics.CLOCK].count > 0.5 * sc.samples
+    assert observed[topics.pose_topic(4)].count > 0.5 * sc.samples
+    markers = observed[topics.MARKERS].last
+    assert isinstance(markers, MarkerArray)
+    kinds = {(m.ns, m.type) for m in markers.markers}
+    assert kinds == {("robots", Marker.SPHERE), ("edges", Marker.LINE_LIST), ("targets", Marker.SPHERE)}
+    assert len(next(m for m in markers.markers if m.ns == "edges").points) == 2 * sc.m
+
+
+def test_params_file_is_read_by_rclpy(tmp_path: Path) -> None:
+    scenario_file = CONFIG / "paper_fig8.yaml"
+    path = write_params(tmp_path / "robot2.yaml", "/robot2/robot", node_params(scenario_file, 2, "realtime", tmp_path))
+    context = Context()
+    rclpy.init(context=context, args=["--ros-args", "--params-file", str(path)], domain_id=random.randint(100, 230))
+    try:
+        node = Node("robot", namespace="/robot2", context=context)
+        got = {name: node.declare_parameter(name, default).value for name, default in
+               (("scenario_file", ""), ("robot_id", 0), ("mode", ""), ("run_dir", ""))}
+        assert got == {"scenario_file": str(scenario_file.resolve()), "robot_id": 2, "mode": "realtime",
+                       "run_dir": str(tmp_path.resolve())}
+        assert node.get_parameter("use_sim_time").value is True
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    with pytest.raises(ValueError, match="mode"):
+        node_params(scenario_file, 1, "fast", tmp_path)
+    assert node_params(scenario_file, 1, "lockstep", tmp_path)["use_sim_time"] is False
+    assert "robot_id" not in node_params(scenario_file, None, "lockstep", tmp_path)
