@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import multiprocessing.context
+import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +17,7 @@ import numpy as np
 
 from amphi_cli.common import CliError, load, parse_sets
 from amphi_formation.metrics import format_table
-from amphi_formation.scenario import require_gamma_ok
+from amphi_formation.scenario import ScenarioError, require_gamma_ok
 from amphi_sim.engine import run_batch
 
 
@@ -28,6 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--plots", metavar="DIR", help="write the run's PNG plots into DIR")
     p.add_argument("--allow-gamma-above-bound", action="store_true",
                    help="run even if trigger.gamma is not below the correct bound")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="sweep: run the grid in N worker processes (default: one per core; 1 = in this process)")
     p.set_defaults(func=run)
 
 
@@ -80,24 +86,55 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def default_jobs() -> int:
+    """One worker per core this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def sweep_point(task: tuple[int, str, list[str], bool, dict[str, float]]) -> tuple[int, dict[str, Any] | str]:
+    """One grid point (runs in a worker process): (index, result row) or (index, error message)."""
+    index, scenario, sets, allow, point = task
+    try:
+        sc = load(scenario, sets)
+        require_gamma_ok(sc, allow)
+        s = run_batch(sc).summary
+    except (CliError, ScenarioError) as exc:  # sent back as text: ScenarioError does not unpickle
+        return index, str(exc)
+    return index, {**point, "reduction": {r.robot: r.reduction for r in s.robots}, "events": s.total_events,
+                   "max_final_error_m": max(e.final_error_m for e in s.edges), "min_distance_m": s.min_distance_m}
+
+
+def _pool_context() -> multiprocessing.context.BaseContext:
+    # fork starts workers in milliseconds with everything imported; spawn where there is no fork
+    return multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+
+
 def run_sweep(args: argparse.Namespace) -> int:
     axes = parse_sweep(args.sweep)
     base = parse_sets(args.set)
     grid = np.stack(np.meshgrid(*[v for _, v in axes], indexing="ij"), axis=-1).reshape(-1, len(axes))
     load(args.scenario, args.set)  # fail fast on the base scenario
-    rows: list[dict[str, Any]] = []
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        raise CliError(f"--jobs: must be at least 1, got {jobs}")
+    tasks = []
+    for index, values in enumerate(grid):
+        point = {key: float(v) for (key, _), v in zip(axes, values, strict=True)}
+        overrides = {**base, **point}
+        tasks.append((index, args.scenario, [f"{k}={v}" for k, v in overrides.items()],
+                      bool(args.allow_gamma_above_bound), point))
+    rows: list[dict[str, Any]] = [{} for _ in tasks]
     started = time.monotonic()
-    for done, point in enumerate(grid, start=1):
-        overrides = dict(base)
-        overrides.update({key: float(v) for (key, _), v in zip(axes, point, strict=True)})
-        sc = load(args.scenario, [f"{k}={v}" for k, v in overrides.items()])
-        require_gamma_ok(sc, args.allow_gamma_above_bound)
-        s = run_batch(sc).summary
-        rows.append({**{key: float(v) for (key, _), v in zip(axes, point, strict=True)},
-                     "reduction": {r.robot: r.reduction for r in s.robots},
-                     "events": s.total_events, "max_final_error_m": max(e.final_error_m for e in s.edges),
-                     "min_distance_m": s.min_distance_m})
-        progress(done, len(grid), started)
+    jobs = min(jobs, len(tasks))
+    if jobs == 1:
+        results: Iterator[tuple[int, dict[str, Any] | str]] = map(sweep_point, tasks)
+        _collect(results, rows, started)
+    else:
+        with _pool_context().Pool(jobs) as pool:  # leaving the block terminates the workers, also on error
+            _collect(pool.imap_unordered(sweep_point, tasks), rows, started)
     keys = [k for k, _ in axes]
     robots = list(rows[0]["reduction"]) if rows else []
     header = " ".join(f"{k:>16}" for k in keys) + " " + " ".join(f"{'red. r' + str(r):>9}" for r in robots) + \
@@ -110,3 +147,13 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
     return 0
+
+
+def _collect(results: Iterator[tuple[int, dict[str, Any] | str]], rows: list[dict[str, Any]],
+             started: float) -> None:
+    """Fill ``rows`` in grid order as results arrive (any order), with the progress bar; stop at an error."""
+    for done, (index, row) in enumerate(results, start=1):
+        if isinstance(row, str):
+            raise CliError(row)
+        rows[index] = row
+        progress(done, len(rows), started)

@@ -4,6 +4,11 @@ All functions are shape-generic over a leading batch of robots and are written s
 gets bit-identical results whether it is computed alone (robot node) or in a batch (batch engine): sums
 run in a fixed order with explicit loops over the summed axis, and norms are spelled out instead of
 delegated to BLAS.
+
+The APF sum skips terms that are exactly ±0 (robots outside the protection distance). Subtracting ±0 from a
+running sum that starts at +0 never changes it (the sum can never become -0), so skipping them is exact; it
+is what makes the all-pairs sum (``apf_velocity``) and the neighbour-list sum (``apf_velocity_pairs``, fed
+by a spatial search in the batch engine at scale) bit-identical, for any batch.
 """
 
 from __future__ import annotations
@@ -15,11 +20,13 @@ from numpy.typing import NDArray
 
 APF_VARIANTS = ("printed", "continuous", "off")
 DISTANCE_CLAMP = 1e-3  # m: (d - r) is clamped here so the printed potential stays finite
+APF_SKIP_ABOVE = 8  # slots: above this many, the all-pairs APF sum skips the all-zero slots (same result)
 
 
 def norm3(v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Euclidean norm over the last axis (length 3), shape (...)."""
-    return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
+    sq = v * v
+    return np.sqrt(sq[..., 0] + sq[..., 1] + sq[..., 2])  # (x² + y²) + z², in this order
 
 
 def rotate_z(v: NDArray[np.float64], yaw: NDArray[np.float64] | float) -> NDArray[np.float64]:
@@ -27,8 +34,12 @@ def rotate_z(v: NDArray[np.float64], yaw: NDArray[np.float64] | float) -> NDArra
     c = np.cos(yaw)
     s = np.sin(yaw)
     x, y = v[..., 0], v[..., 1]
-    z = np.broadcast_to(v[..., 2], np.broadcast(x, c).shape)
-    return np.stack((c * x - s * y, s * x + c * y, z), axis=-1)
+    cx = c * x  # (c x - s y, s x + c y, z): each product rounded first, as spelled out
+    out = np.empty((*cx.shape, 3))
+    np.subtract(cx, s * y, out=out[..., 0])
+    np.add(s * x, c * y, out=out[..., 1])
+    out[..., 2] = v[..., 2]
+    return out
 
 
 def body_to_world(v_body: NDArray[np.float64], yaw: NDArray[np.float64] | float) -> NDArray[np.float64]:
@@ -51,27 +62,66 @@ class ApfParams:
     d0: float  # m, protection distance (centre distance where the field starts)
 
 
+def _apf_terms(rel: NDArray[np.float64], valid: NDArray[np.bool_], apf: ApfParams) -> NDArray[np.float64] | None:
+    """coef_ij · (p_j - p_i) for each perceived pair, shape (..., 3); elementwise, so any layout agrees.
+
+    None when every term is ±0 (nobody inside the protection distance, all distances finite).
+    """
+    rel = np.where(valid[..., None], rel, 0.0)  # unmeasured slots may hold NaN
+    d = norm3(rel)
+    inside = d <= apf.d0
+    inside &= valid
+    inside &= d > 0.0
+    if not inside.any() and np.isfinite(d).all():  # coef = 0 everywhere and 0·rel = ±0
+        return None
+    gap = np.maximum(d - apf.r, DISTANCE_CLAMP)
+    if apf.variant == "printed":
+        gain = apf.eta / (gap * gap)
+    else:  # continuous: fades to zero at d0
+        gain = apf.eta * (1.0 / gap - 1.0 / max(apf.d0 - apf.r, DISTANCE_CLAMP)) / (gap * gap)
+    coef = np.divide(gain, d, out=np.zeros(d.shape), where=inside)  # gain/d inside, +0 elsewhere
+    return coef[..., None] * rel
+
+
 def apf_velocity(rel: NDArray[np.float64], valid: NDArray[np.bool_], apf: ApfParams) -> NDArray[np.float64]:
     """Repulsive velocity u^a_i of each robot from the robots it perceives, shape (B, 3), m/s.
 
     ``rel`` (B, n, 3): perceived p_j - p_i (world frame, metres) for every slot j; ``valid`` (B, n) says
     which slots hold a perceived robot (false for the robot itself and for robots out of view).
     """
-    B, n, _ = rel.shape
+    B = rel.shape[0]
     u = np.zeros((B, 3))
     if apf.variant == "off":
         return u
-    rel = np.where(valid[..., None], rel, 0.0)  # unmeasured slots may hold NaN
-    d = norm3(rel)  # (B, n)
-    gap = np.maximum(d - apf.r, DISTANCE_CLAMP)
-    inside = valid & (d <= apf.d0) & (d > 0.0)
-    if apf.variant == "printed":
-        gain = apf.eta / (gap * gap)
-    else:  # continuous: fades to zero at d0
-        gain = apf.eta * (1.0 / gap - 1.0 / max(apf.d0 - apf.r, DISTANCE_CLAMP)) / (gap * gap)
-    coef = np.where(inside, gain / np.where(d > 0.0, d, 1.0), 0.0)  # (B, n)
-    for j in range(n):  # fixed summation order j = 0..n-1
-        u -= coef[:, j, None] * rel[:, j, :]  # (p_i - p_j)/d = -rel/d
+    terms = _apf_terms(rel, valid, apf)  # (B, n, 3)
+    if terms is None or not terms.any():  # nobody inside the protection distance (NaN counts as true)
+        return u
+    # Fixed summation order j = 0..n-1; with many slots only over those with a nonzero (or NaN) term, since
+    # the others are ±0 (exact no-ops).
+    n = rel.shape[1]
+    slots = range(n) if n <= APF_SKIP_ABOVE else np.flatnonzero((terms != 0.0).any(axis=(0, 2))).tolist()
+    for j in slots:
+        u -= terms[:, j]  # (p_i - p_j)/d = -rel/d
+    return u
+
+
+def apf_velocity_pairs(rows: NDArray[np.int64], rel: NDArray[np.float64], valid: NDArray[np.bool_], B: int,
+                       apf: ApfParams) -> NDArray[np.float64]:
+    """``apf_velocity`` from a neighbour list instead of all slots, shape (B, 3), m/s.
+
+    ``rows`` (P,): the observer (0..B-1) of each perceived pair, with the pairs sorted by observer and, within
+    an observer, by observed slot j; ``rel`` (P, 3), ``valid`` (P,) as in ``apf_velocity``. As long as the list
+    holds every pair inside the protection distance, the result is bit-identical to ``apf_velocity`` on the
+    dense arrays: the terms are computed elementwise alike and summed per observer in the same j order.
+    """
+    u = np.zeros((B, 3))
+    if apf.variant == "off" or len(rows) == 0:
+        return u
+    terms = _apf_terms(rel, valid, apf)  # (P, 3)
+    if terms is None:
+        return u
+    active = (terms != 0.0).any(axis=1)
+    np.subtract.at(u, rows[active], terms[active])  # sequential in pair order: per observer, in j order
     return u
 
 

@@ -8,17 +8,21 @@ check (the paper's Table I: a one-sample delay).
 
 An edge is sensed by ``sensor`` (its head unless ``sensed_by`` says otherwise). A sensor that is not the
 head sends the event over the network; the head applies it at its next sample.
+
+Perception comes dense (``step``: every robot's measurement of every slot, what a robot node receives) or as a
+sorted pair list (``step_pairs``: what the batch engine builds with a spatial neighbour search for large fleets).
+Both are elementwise the same arithmetic, summed in the same order, so they give bit-identical commands.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from amphi_formation.control import ApfParams, apf_velocity, combine, norm3
+from amphi_formation.control import ApfParams, apf_velocity, apf_velocity_pairs, combine, norm3
 from amphi_formation.triggers import EdgeTrigger, TriggerParams
 
 ORDERS = ("design", "table1")
@@ -43,6 +47,45 @@ class StepOutput:
     missing: NDArray[np.int64]  # global indices of sensed edges with no measurement this sample
 
 
+@dataclass(frozen=True)
+class FeedForward:
+    """Optional velocity feed-forward (scenario key ``feedforward``), off unless given.
+
+    Each robot estimates the velocity of the tail of every edge it both heads and senses and whose ``sources``
+    flag is set, from successive measurements of that edge: with its dead-reckoned displacement D_k (the sum
+    of its own commands times dt), q_k = D_k - e_l(t_k) = p_tail(t_k) - p_head(0) is the tail's position in
+    the robot's own frame, and a critically damped α-β filter (fading memory θ = e^{-dt/τ}: α = 1 - θ²,
+    β = (1 - θ)²) tracks q and its rate v̂. The feed-forward u_ff,i is the mean v̂ over those edges, latched
+    at the robot's update samples (a sample where an event of an edge it heads reaches it), so the thruster
+    command still changes only on events: u_i = sat(ω u^f_i + (1 - ω) u^a_i + u_ff,i).
+    """
+
+    sources: NDArray[np.bool_]  # (m,) edges whose tail velocity is fed forward (by their head, if it senses them)
+    tau: float  # s, time constant of the velocity estimate
+
+
+@dataclass(frozen=True)
+class PairLayout:
+    """Which (observer, robot) pairs a sparse measurement holds.
+
+    ``rows`` (P,): controller slot b of the observer; ``cols`` (P,): observed robot index j. Sorted by
+    (row, col), without duplicates. It must hold, for every observer, each robot it perceives within the APF
+    protection distance and the head and tail of each edge it senses (unless that is the observer itself).
+    """
+
+    rows: NDArray[np.int64]
+    cols: NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class _PairLookup:
+    layout: PairLayout
+    head_at: NDArray[np.int64]  # (m_s,) pair index of (sensor, head) per sensed edge (0 where absent)
+    tail_at: NDArray[np.int64]
+    head_found: NDArray[np.bool_]  # (m_s,) the pair is in the layout
+    tail_found: NDArray[np.bool_]
+
+
 @dataclass
 class FleetController:
     """Robot-side state and step for the robots ``robots`` (global indices, B of them)."""
@@ -57,6 +100,7 @@ class FleetController:
     u_max: float | None
     dt: float
     order: str = "design"
+    feedforward: FeedForward | None = None
     sensed: NDArray[np.int64] = field(init=False)  # global indices of edges sensed here
     headed: NDArray[np.int64] = field(init=False)  # global indices of edges headed here
     delta_hat_sent: NDArray[np.float64] = field(init=False)  # (m_s, 3) sensor's copy of Δê
@@ -70,16 +114,77 @@ class FleetController:
         if self.order not in ORDERS:
             raise ValueError(f"order: must be one of {ORDERS}")
         self._slot = {int(r): b for b, r in enumerate(self.robots)}
-        mine = np.array([int(s) in self._slot for s in self.edges.sensors], dtype=bool)
-        self.sensed = np.flatnonzero(mine)
-        self.headed = np.flatnonzero([int(h) in self._slot for h in self.edges.heads])
+        heads, tails, sensors = (np.asarray(a, dtype=np.int64) for a in
+                                 (self.edges.heads, self.edges.tails, self.edges.sensors))
+        slot_of = np.full(self.n, -1, dtype=np.int64)
+        slot_of[np.fromiter(self._slot, dtype=np.int64, count=len(self._slot))] = list(self._slot.values())
+        self.sensed = np.flatnonzero(slot_of[sensors] >= 0)
+        self.headed = np.flatnonzero(slot_of[heads] >= 0)
         self.delta_hat_sent = np.zeros((len(self.sensed), 3))
         self.sent_once = np.zeros(len(self.sensed), dtype=bool)
-        self.delta_hat = np.zeros((len(self.edges.heads), 3))
+        self.delta_hat = np.zeros((len(heads), 3))
         self.trigger = EdgeTrigger(self.trigger_params.subset(self.sensed.tolist()), self.dt)
         self._pending = {}
-        self._head_slot = np.array([self._slot.get(int(h), -1) for h in self.edges.heads])
-        self._sensor_slot = np.array([self._slot.get(int(s), -1) for s in self.edges.sensors[self.sensed]])
+        self._head_slot = slot_of[heads]
+        self._sensor_slot = slot_of[sensors[self.sensed]]
+        # Per sensed edge, fixed for the run: endpoints, which endpoint is the sensor itself (its own slot is
+        # the origin), and where an event goes (straight into Δê if this robot heads and senses the edge,
+        # through the network otherwise).
+        self._s_heads = heads[self.sensed]
+        self._s_tails = tails[self.sensed]
+        s_sensors = sensors[self.sensed]
+        self._own_head = self._s_heads == s_sensors
+        self._own_tail = self._s_tails == s_sensors
+        self._to_local = (self._head_slot[self.sensed] >= 0) & self._own_head
+        self._to_pending = (self._head_slot[self.sensed] >= 0) & ~self._own_head
+        self._headed_slots = self._head_slot[self.headed]
+        self._all_own_head = bool(self._own_head.all())
+        self._any_own_tail = bool(self._own_tail.any())
+        self._all_true = np.ones(len(self.sensed), dtype=bool)
+        self._all_true.flags.writeable = False
+        self._lookup: _PairLookup | None = None
+        self._init_feedforward()
+
+    def _init_feedforward(self) -> None:
+        B = len(self._slot)
+        self.u_ff = np.zeros((B, 3))  # latched feed-forward velocity per robot, m/s
+        self._dead_reckoning = np.zeros((B, 3))  # D: own displacement from the commands, metres
+        self._updated = np.zeros(B, dtype=bool)  # robots whose Δê changed this sample
+        ff = self.feedforward
+        if ff is None:
+            self._ff_edges = np.zeros(0, dtype=np.int64)
+            return
+        # rows of the sensed edges that feed forward: headed and sensed by the same robot of this controller
+        self._ff_edges = np.flatnonzero(np.asarray(ff.sources, dtype=bool)[self.sensed] & self._to_local)
+        self._ff_slot = self._sensor_slot[self._ff_edges]
+        theta = float(np.exp(-self.dt / ff.tau))
+        self._ff_alpha, self._ff_beta = 1.0 - theta * theta, (1.0 - theta) ** 2
+        self._ff_q = np.zeros((len(self._ff_edges), 3))  # filtered tail position, metres
+        self._ff_v = np.zeros((len(self._ff_edges), 3))  # filtered tail velocity, m/s
+        self._ff_started = np.zeros(len(self._ff_edges), dtype=bool)
+        self._ff_count = np.zeros(B)
+        np.add.at(self._ff_count, self._ff_slot, 1.0)
+
+    def _estimate_tails(self, edge_error: NDArray[np.float64], seen: NDArray[np.bool_]) -> None:
+        """One α-β step per feed-forward edge with the measurement e_l = Δe_l + e^e_l (metres)."""
+        rows = self._ff_edges
+        e = edge_error[rows] + self.target_edges[self.sensed[rows]]
+        q = self._dead_reckoning[self._ff_slot] - e
+        ok = seen[rows]
+        pred = self._ff_q + self.dt * self._ff_v
+        resid = q - pred
+        fresh = ok & ~self._ff_started
+        upd = ok & self._ff_started
+        self._ff_q = np.where(upd[:, None], pred + self._ff_alpha * resid, np.where(fresh[:, None], q, pred))
+        self._ff_v = np.where(upd[:, None], self._ff_v + (self._ff_beta / self.dt) * resid, self._ff_v)
+        self._ff_started |= ok
+
+    def _latch_feedforward(self) -> None:
+        """u_ff of the robots updated this sample: mean estimated tail velocity over their feed-forward edges."""
+        total = np.zeros_like(self.u_ff)
+        np.add.at(total, self._ff_slot, self._ff_v)  # in edge order
+        mean = total / np.where(self._ff_count > 0.0, self._ff_count, 1.0)[:, None]
+        self.u_ff = np.where(self._updated[:, None], mean, self.u_ff)
 
     def set_targets(self, target_edges: NDArray[np.float64]) -> None:
         """Change the formation (new e^e_l, metres); the triggers react through Δe_l."""
@@ -93,48 +198,130 @@ class FleetController:
         """Run sample k. ``rel`` (B, n, 3): measured p_j - p_i in the world frame for each of the
         controller's robots i and every slot j (metres); ``valid`` (B, n): which slots were measured.
         """
+        slots = self._sensor_slot
+        if self._all_own_head:  # the usual case: every edge is sensed by its head
+            m_head, v_head = np.zeros((len(slots), 3)), self._all_true
+        else:
+            m_head, v_head = rel[slots, self._s_heads], valid[slots, self._s_heads]
+        m_tail, v_tail = rel[slots, self._s_tails], valid[slots, self._s_tails]
+        return self._step(k, m_head, m_tail, v_head, v_tail, lambda: apf_velocity(rel, valid, self.apf))
+
+    def step_pairs(self, k: int, layout: PairLayout, rel: NDArray[np.float64],
+                   valid: NDArray[np.bool_]) -> StepOutput:
+        """``step`` with sparse perception: ``rel`` (P, 3) world-frame p_j - p_i and ``valid`` (P,) for the pairs
+        of ``layout``. Bit-identical to ``step`` on the dense arrays holding the same values.
+        """
+        look = self._lookup
+        if look is None or look.layout is not layout:
+            look = self._lookup = self._pair_lookup(layout)
+        if self._all_own_head:
+            m_head, v_head = np.zeros((len(self.sensed), 3)), self._all_true
+        else:
+            m_head, v_head = rel[look.head_at], look.head_found & valid[look.head_at]
+        m_tail = rel[look.tail_at]
+        v_tail = look.tail_found & valid[look.tail_at]
+        rows = layout.rows
+        return self._step(k, m_head, m_tail, v_head, v_tail,
+                          lambda: apf_velocity_pairs(rows, rel, valid, len(self._slot), self.apf))
+
+    def endpoint_pairs(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The (observer slot, robot) pairs the sensed edges need, (rows, cols), without the sensors' own slots:
+        a ``PairLayout`` for ``step_pairs`` must contain them.
+        """
+        rows = np.concatenate((self._sensor_slot[~self._own_head], self._sensor_slot[~self._own_tail]))
+        cols = np.concatenate((self._s_heads[~self._own_head], self._s_tails[~self._own_tail]))
+        return rows, cols
+
+    def _pair_lookup(self, layout: PairLayout) -> _PairLookup:
+        keys = np.asarray(layout.rows, dtype=np.int64) * self.n + np.asarray(layout.cols, dtype=np.int64)
+        if len(keys) > 1 and not (keys[1:] > keys[:-1]).all():
+            raise ValueError("PairLayout: pairs must be sorted by (row, col) without duplicates")
+        at, found = [], []
+        for ends, own in ((self._s_heads, self._own_head), (self._s_tails, self._own_tail)):
+            want = self._sensor_slot * self.n + ends
+            pos = np.searchsorted(keys, want)
+            hit = pos < len(keys)
+            hit[hit] = keys[pos[hit]] == want[hit]
+            if not (hit | own).all():
+                raise ValueError("PairLayout: misses the endpoint of a sensed edge")
+            at.append(np.where(hit, pos, 0))
+            found.append(hit)
+        return _PairLookup(layout, at[0], at[1], found[0], found[1])
+
+    def _step(self, k: int, m_head: NDArray[np.float64], m_tail: NDArray[np.float64], v_head: NDArray[np.bool_],
+              v_tail: NDArray[np.bool_], apf: Callable[[], NDArray[np.float64]]) -> StepOutput:
+        ff = self.feedforward is not None
+        if ff:
+            self._updated[:] = False
         for edge, value in self._pending.items():
             self.delta_hat[edge] = value
+            if ff:
+                self._updated[self._head_slot[edge]] = True
         self._pending.clear()
         if self.order == "table1":
-            u = self._command(rel, valid)
-            fired, values, missing = self._sense(k, rel, valid)
+            u = self._command(apf())
+            fired, values, missing = self._sense(k, m_head, m_tail, v_head, v_tail)
         else:
-            fired, values, missing = self._sense(k, rel, valid)
-            u = self._command(rel, valid)
+            fired, values, missing = self._sense(k, m_head, m_tail, v_head, v_tail)
+            u = self._command(apf())
+        if ff:
+            self._dead_reckoning = self._dead_reckoning + self.dt * u
         return StepOutput(u, fired, values, missing)
 
-    def _sense(self, k: int, rel: NDArray[np.float64], valid: NDArray[np.bool_]
-               ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
+    def _sense(self, k: int, m_head: NDArray[np.float64], m_tail: NDArray[np.float64], v_head: NDArray[np.bool_],
+               v_tail: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
+        """``m_head``/``m_tail`` (m_s, 3): the sensor's measurement of each sensed edge's head and tail (fresh
+        arrays, overwritten here); ``v_head``/``v_tail`` (m_s,): whether they were measured.
+        """
         sensed = self.sensed
-        slots = self._sensor_slot
-        heads = self.edges.heads[sensed]
-        tails = self.edges.tails[sensed]
-        sensors = self.edges.sensors[sensed]
-        own = np.zeros((len(sensed), 3))
         # e_l = m_s(head) - m_s(tail), with m_s(s) = 0: the sensor's own slot is the origin.
-        m_head = np.where((heads == sensors)[:, None], own, rel[slots, heads])
-        m_tail = np.where((tails == sensors)[:, None], own, rel[slots, tails])
-        seen = ((heads == sensors) | valid[slots, heads]) & ((tails == sensors) | valid[slots, tails])
+        if self._all_own_head:  # m_head is zeros already (step, step_pairs) and every head is "seen"
+            seen = self._own_tail | v_tail
+        else:
+            m_head[self._own_head] = 0.0
+            seen = (self._own_head | v_head) & (self._own_tail | v_tail)
+        if self._any_own_tail:
+            m_tail[self._own_tail] = 0.0
         edge_error = (m_head - m_tail) - self.target_edges[sensed]
         delta = self.delta_hat_sent - edge_error
         delta_norm = norm3(delta)
+        range2 = None
+        if self.trigger.params.uses_range:  # ρ_l = √(r_head⁴ + r_tail⁴); the sensor's own slot has r = 0
+            r2_head = m_head[:, 0] * m_head[:, 0] + m_head[:, 1] * m_head[:, 1] + m_head[:, 2] * m_head[:, 2]
+            r2_tail = m_tail[:, 0] * m_tail[:, 0] + m_tail[:, 1] * m_tail[:, 1] + m_tail[:, 2] * m_tail[:, 2]
+            range2 = np.where(seen, np.sqrt(r2_head * r2_head + r2_tail * r2_tail), 0.0)
         # A missing measurement holds the last event value: no trigger check on that edge this sample.
-        fire = self.trigger.fires(k, np.where(seen, delta_norm, 0.0), ~self.sent_once & seen) & seen
-        idx = np.flatnonzero(fire)
-        self.delta_hat_sent[idx] = edge_error[idx]
+        fire = self.trigger.fires(k, np.where(seen, delta_norm, 0.0), ~self.sent_once & seen, range2) & seen
+        if self.feedforward is not None:  # the tail velocity estimate runs on every measurement
+            self._estimate_tails(edge_error, seen)
+        idx = fire.nonzero()[0]
+        values = edge_error[idx]
+        missing = sensed[~seen]
+        if len(idx) == 0 and self.feedforward is None:  # most samples: no event, nothing to update
+            return sensed[idx], values, missing
+        self.delta_hat_sent[idx] = values
         self.sent_once[idx] = True
         fired = sensed[idx]
-        local = self._head_slot[fired] >= 0
-        for edge, value in zip(fired[local], edge_error[idx][local], strict=True):
-            if self.edges.sensors[edge] == self.edges.heads[edge]:
-                self.delta_hat[edge] = value
-            else:  # sensed by another robot of this controller: travels over the network first
-                self._pending[int(edge)] = value
-        return fired, edge_error[idx], sensed[~seen]
+        local = self._to_local[idx]
+        self.delta_hat[fired[local]] = values[local]
+        if self.feedforward is not None:
+            self._updated[self._head_slot[fired[local]]] = True
+        remote = self._to_pending[idx]
+        if remote.any():  # sensed by another robot of this controller: travels over the network first
+            for edge, value in zip(fired[remote].tolist(), values[remote], strict=True):
+                self._pending[edge] = value
+        return fired, values, missing
 
-    def _command(self, rel: NDArray[np.float64], valid: NDArray[np.bool_]) -> NDArray[np.float64]:
+    def _command(self, u_apf: NDArray[np.float64]) -> NDArray[np.float64]:
         u_formation = np.zeros((len(self._slot), 3))
-        for edge in self.headed:  # u^f_i = -Σ_l d̄_il Δê_l, in edge order
-            u_formation[self._head_slot[edge]] -= self.delta_hat[edge]
-        return combine(u_formation, apf_velocity(rel, valid, self.apf), self.omega, self.u_max)
+        # u^f_i = -Σ_l d̄_il Δê_l, in edge order (ufunc.at applies the rows sequentially)
+        np.subtract.at(u_formation, self._headed_slots, self.delta_hat[self.headed])
+        if self.feedforward is None:
+            return combine(u_formation, u_apf, self.omega, self.u_max)
+        self._latch_feedforward()
+        u = combine(u_formation, u_apf, self.omega, None) + self.u_ff
+        if self.u_max is None:
+            return u
+        speed = norm3(u)  # the saturation of ``combine``
+        scale = np.where(speed > self.u_max, self.u_max / np.where(speed > 0.0, speed, 1.0), 1.0)
+        return u * scale[:, None]

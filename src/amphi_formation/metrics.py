@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from amphi_formation.control import norm3
 
@@ -69,22 +70,44 @@ class RunSummary:
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunSummary:
+        """Inverse of :meth:`to_dict` (e.g. a ``summary.json`` a sim node wrote); KeyError/TypeError if malformed."""
+        a, b = d["min_distance_pair"]
+        return cls(scenario=str(d["scenario"]), samples=int(d["samples"]), dt=float(d["dt"]),
+                   edges=[EdgeMetrics(**e) for e in d["edges"]], robots=[RobotMetrics(**r) for r in d["robots"]],
+                   min_distance_m=float(d["min_distance_m"]), min_distance_time_s=float(d["min_distance_time_s"]),
+                   min_distance_pair=(int(a), int(b)), radius_m=float(d["radius_m"]),
+                   extra=dict(d.get("extra") or {}))
+
+
+CHUNK_ELEMENTS = 1 << 15  # (samples × edges) per vectorized block: keeps the temporaries in cache
+MIN_DISTANCE_TREE_ABOVE = 64  # robots: above this, min_pair_distance searches candidate pairs with a k-d tree
+PAIR_BLOCK_ELEMENTS = 1 << 18  # (samples × candidate pairs) evaluated at once by the k-d tree search
+
 
 def edge_error_norms(positions: NDArray[np.float64], heads: Sequence[int], tails: Sequence[int],
                      changes: Sequence[TargetChange]) -> NDArray[np.float64]:
     """‖Δe_l(t_k)‖ = ‖p_head - p_tail - e^e_l‖ for every sample state, shape (K, m), metres."""
-    h, t = list(heads), list(tails)
+    h, t = np.asarray(heads, dtype=np.int64), np.asarray(tails, dtype=np.int64)
     out = np.empty((positions.shape[0], len(h)))
     bounds = [c.start for c in changes[1:]] + [positions.shape[0]]
+    step = max(1, CHUNK_ELEMENTS // max(len(h), 1))
     for change, stop in zip(changes, bounds, strict=True):
-        seg = positions[change.start:stop]
-        out[change.start:stop] = norm3(seg[:, h] - seg[:, t] - change.targets[None])
+        for a in range(change.start, stop, step):
+            seg = positions[a:min(a + step, stop)]
+            out[a:a + len(seg)] = norm3(seg[:, h] - seg[:, t] - change.targets[None])
     return out
 
 
 def min_pair_distance(positions: NDArray[np.float64]) -> tuple[float, int, tuple[int, int]]:
-    """Smallest centre distance over all pairs and samples: (metres, sample index, (index a, index b))."""
+    """Smallest centre distance over all pairs and samples: (metres, sample index, (index a, index b)).
+
+    Ties go to the lowest a, then the earliest sample, then the lowest b.
+    """
     n = positions.shape[1]
+    if n > MIN_DISTANCE_TREE_ABOVE:
+        return _min_pair_distance_tree(positions)
     best, best_k, best_pair = np.inf, 0, (0, 1)
     for a in range(n - 1):
         d = norm3(positions[:, a + 1:] - positions[:, a:a + 1])  # (K, n-a-1)
@@ -93,6 +116,47 @@ def min_pair_distance(positions: NDArray[np.float64]) -> tuple[float, int, tuple
         if d[k, b] < best:
             best, best_k, best_pair = float(d[k, b]), k, (a, a + 1 + b)
     return best, best_k, best_pair
+
+
+def _min_pair_distance_tree(positions: NDArray[np.float64]) -> tuple[float, int, tuple[int, int]]:
+    """``min_pair_distance`` for large fleets, exact: same distances (norm3 of p_b - p_a), same tie-break.
+
+    Samples are taken in blocks over which no robot moves more than ``disp`` from its place at the block's first
+    sample; a pair closer than the best distance U found so far somewhere in the block is then within U + 2 disp
+    at that first sample, so a k-d tree query there lists every candidate, and only those are evaluated.
+    """
+    K = positions.shape[0]
+    p0 = positions[0]
+    _, near = cKDTree(p0).query(p0, k=2)
+    d0 = norm3(p0[near[:, 1]] - p0)
+    a0 = int(np.argmin(d0))
+    best = np.inf
+    best_key = (0, 0, 1)
+    bound = float(d0[a0])  # a distance that occurs, so ≥ the minimum
+    k0, length = 0, 64
+    while k0 < K:
+        seg = positions[k0:k0 + length]
+        disp = float(norm3(seg - seg[0]).max())
+        if length > 1 and disp > max(0.25 * bound, 0.05):  # keeps the candidate radius near the bound
+            length //= 2
+            continue
+        pairs = cKDTree(seg[0]).query_pairs((bound + 2.0 * disp) * (1.0 + 1e-9) + 1e-12, output_type="ndarray")
+        if len(pairs) * len(seg) > PAIR_BLOCK_ELEMENTS and length > 1:
+            length //= 2
+            continue
+        if len(pairs):
+            d = norm3(seg[:, pairs[:, 1]] - seg[:, pairs[:, 0]])  # (L, Q): p_b - p_a, as all-pairs does
+            low = float(d.min())
+            if low <= best:
+                ks, qs = np.nonzero(d == low)
+                key = min(zip(pairs[qs, 0].tolist(), (ks + k0).tolist(), pairs[qs, 1].tolist(), strict=True))
+                best_key = key if low < best else min(best_key, key)
+                best = low
+                bound = min(bound, low)
+        k0 += len(seg)
+        length = min(2 * length, 1024)
+    a, k, b = best_key
+    return best, k, (a, b)
 
 
 def summarize(name: str, ids: Sequence[int], heads: Sequence[int], tails: Sequence[int],

@@ -18,9 +18,10 @@ from typing import Any
 import numpy as np
 import yaml
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from amphi_formation.control import APF_VARIANTS, ApfParams
-from amphi_formation.controller import ORDERS, EdgeSet
+from amphi_formation.controller import ORDERS, EdgeSet, FeedForward
 from amphi_formation.graph import DirectedGraph
 from amphi_formation.linkage import Link, link_vector, solve_linkage, target_edge_vectors
 from amphi_formation.triggers import POLICIES, TriggerParams
@@ -105,6 +106,8 @@ class Scenario:
     schedule: list[ReshapeStep]
     raw: dict[str, Any] = field(repr=False)
     source: str = ""
+    feedforward_mode: str = "none"  # none | targets | all (see ``feedforward_spec``)
+    feedforward_tau: float = 1.0  # s, time constant of the tail velocity estimate
 
     # ---- derived -------------------------------------------------------------------------------
     @property
@@ -126,7 +129,14 @@ class Scenario:
 
     def index(self, robot_id: int) -> int:
         """Internal 0-based index of a robot id."""
-        return self.ids.index(robot_id)
+        cache = self.__dict__.get("_index_cache")  # id -> index, rebuilt if the robot list is replaced
+        if cache is None or cache[0] is not self.robots or cache[1] != len(self.robots):
+            cache = (self.robots, len(self.robots), {r.id: k for k, r in enumerate(self.robots)})
+            self.__dict__["_index_cache"] = cache
+        try:
+            return cache[2][robot_id]
+        except KeyError:
+            raise ValueError(f"{robot_id} is not a robot id") from None
 
     @property
     def controlled(self) -> list[int]:
@@ -169,6 +179,15 @@ class Scenario:
         links = [Link(self.index(lk.parent), self.index(lk.child), lk.alpha, lk.beta, lk.side, lk.dz)
                  for lk in self.links]
         return solve_linkage(self.n, links, self.index(self.main_joint)).positions
+
+    def feedforward_spec(self) -> FeedForward | None:
+        """The controller's velocity feed-forward: ``targets`` feeds forward the estimated velocity of scripted
+        tails (the target), ``all`` that of every tail a robot both heads and senses; ``none`` is the paper."""
+        if self.feedforward_mode == "none":
+            return None
+        scripted = {r.id for r in self.robots if not r.controlled}
+        sources = np.array([self.feedforward_mode == "all" or e.tail in scripted for e in self.edges], dtype=bool)
+        return FeedForward(sources, self.feedforward_tau)
 
     def initial_positions(self) -> NDArray[np.float64]:
         return np.array([r.position for r in self.robots], dtype=float)
@@ -273,7 +292,8 @@ def _robot_id(value: Any, where: str, ids: list[int]) -> int:
 # ---- loader -------------------------------------------------------------------------------------
 TOP_KEYS = {"name", "description", "duration", "dt", "seed", "order", "omega", "u_max",
             "allow_gamma_above_bound", "trigger", "apf", "sensing", "robot_types", "robots", "edges",
-            "formation"}
+            "formation", "feedforward"}
+FEEDFORWARD_MODES = ("none", "targets", "all")
 
 
 def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
@@ -360,17 +380,20 @@ def from_dict(raw: dict[str, Any], source: str = "") -> Scenario:
     robot_types = _parse_types(raw, robots)
     edges = _parse_edges(raw, robots)
     m = len(edges)
-    trigger = _parse_trigger(raw, m)
-    apf = _parse_apf(raw)
     sensing_raw = _mapping(raw.get("sensing", {"mode": "ideal"}), "sensing")
     _known_keys(sensing_raw, {"mode"}, "sensing")
     sensing = sensing_raw.get("mode", "ideal")
     if sensing not in SENSING_MODES:
         raise ScenarioError("sensing.mode", f"must be one of {', '.join(SENSING_MODES)}, got {sensing!r}")
+    by_id = {r.id: r for r in robots}
+    sensor_types = [by_id[e.sensed_by].type for e in edges] if sensing == "stereo" else None
+    trigger = _parse_trigger(raw, m, robot_types, sensor_types)
+    apf = _parse_apf(raw)
     links, main_joint, schedule = _parse_formation(raw, ids, duration)
 
+    ff_mode, ff_tau = _parse_feedforward(raw, dt)
     sc = Scenario(name, description, duration, dt, seed, order, omega, u_max, allow, trigger, apf, sensing,
-                  robot_types, robots, edges, links, main_joint, schedule, raw, source)
+                  robot_types, robots, edges, links, main_joint, schedule, raw, source, ff_mode, ff_tau)
     _check_semantics(sc)
     return sc
 
@@ -473,9 +496,13 @@ def _parse_edges(raw: Mapping[str, Any], robots: list[RobotSpec]) -> list[EdgeSp
     return edges
 
 
-def _parse_trigger(raw: Mapping[str, Any], m: int) -> TriggerParams:
+def _parse_trigger(raw: Mapping[str, Any], m: int, robot_types: Mapping[str, Mapping[str, Any]] | None = None,
+                   sensor_types: list[str] | None = None) -> TriggerParams:
+    """The ``trigger`` block; ``sensor_types`` (robot type of each edge's sensing robot, stereo sensing only)
+    gives the ``stereo`` policy its depth noise coefficients κ_l."""
     d = _mapping(raw.get("trigger"), "trigger") if "trigger" in raw else {}
-    _known_keys(d, {"policy", "sigma", "gamma", "c0", "theta", "eta_decay", "eta0"}, "trigger")
+    _known_keys(d, {"policy", "sigma", "gamma", "c0", "theta", "eta_decay", "eta0", "noise_k", "depth_coeff"},
+                "trigger")
     policy = d.get("policy", "exponential")
     if policy not in POLICIES:
         raise ScenarioError("trigger.policy", f"must be one of {', '.join(POLICIES)}, got {policy!r}")
@@ -486,13 +513,49 @@ def _parse_trigger(raw: Mapping[str, Any], m: int) -> TriggerParams:
         raise ScenarioError("trigger.gamma", f"required for policy {policy}")
     sigma = _per_edge(d.get("sigma", 1.0), m, "trigger.sigma", minimum=0.0, exclusive=True)
     gamma = number(d.get("gamma", 0.0), "trigger.gamma", minimum=0.0, exclusive_min=needs)
-    if policy in ("mixed", "dynamic") and "c0" not in d:
+    if policy in ("mixed", "dynamic", "stereo", "stereo_dynamic") and "c0" not in d:
         raise ScenarioError("trigger.c0", f"required for policy {policy} (the noise floor in metres)")
     c0 = _per_edge(d.get("c0", 0.0), m, "trigger.c0", minimum=0.0, exclusive=False)
     theta = number(d.get("theta", 1.0), "trigger.theta", minimum=0.0, exclusive_min=True)
     eta_decay = number(d.get("eta_decay", 1.0), "trigger.eta_decay", minimum=0.0, exclusive_min=True)
     eta0 = number(d.get("eta0", 0.0), "trigger.eta0", minimum=0.0)
-    return TriggerParams(policy, sigma, gamma, c0, theta, eta_decay, eta0)
+    noise_k = number(d.get("noise_k", 3.0), "trigger.noise_k", minimum=0.0)
+    depth_coeff = None
+    if "depth_coeff" in d:
+        depth_coeff = _per_edge(d["depth_coeff"], m, "trigger.depth_coeff", minimum=0.0, exclusive=False)
+    elif policy in ("stereo", "stereo_dynamic"):
+        depth_coeff = _depth_coefficients(robot_types or {}, sensor_types, m)
+    return TriggerParams(policy, sigma, gamma, c0, theta, eta_decay, eta0, noise_k, depth_coeff)
+
+
+def _depth_coefficients(robot_types: Mapping[str, Mapping[str, Any]], sensor_types: list[str] | None,
+                        m: int) -> NDArray[np.float64]:
+    """κ_l (1/m): depth noise std at 1 m of the rigs of each edge's sensing robot (0 under ideal sensing)."""
+    if sensor_types is None:
+        return np.zeros(m)
+    from amphi_sim.stereo import depth_std, eight_eye_rigs, two_eye_rigs  # the rig model (numpy + OpenCV)
+
+    coeff: dict[str, float] = {}
+    for name in set(sensor_types):
+        spec = robot_types[name]
+        make = eight_eye_rigs if spec.get("base") == "eye8" else two_eye_rigs
+        try:
+            rigs = make(**spec.get("rig", {}))
+        except (TypeError, ValueError) as exc:
+            raise ScenarioError(f"robot_types.{name}.rig", str(exc)) from exc
+        coeff[name] = max(depth_std(1.0, rig, include_quantization=True) for rig in rigs)
+    return np.array([coeff[t] for t in sensor_types])
+
+
+def _parse_feedforward(raw: Mapping[str, Any], dt: float) -> tuple[str, float]:
+    """``feedforward: {mode: none | targets | all, tau: seconds}`` (default: none)."""
+    d = _mapping(raw.get("feedforward", {}), "feedforward")
+    _known_keys(d, {"mode", "tau"}, "feedforward")
+    mode = d.get("mode", "none")
+    if mode not in FEEDFORWARD_MODES:
+        raise ScenarioError("feedforward.mode", f"must be one of {', '.join(FEEDFORWARD_MODES)}, got {mode!r}")
+    tau = number(d.get("tau", 1.0), "feedforward.tau", minimum=dt)
+    return mode, tau
 
 
 def _parse_apf(raw: Mapping[str, Any]) -> ApfParams:
@@ -580,12 +643,14 @@ def _check_semantics(sc: Scenario) -> None:
             raise ScenarioError(where, f"inconsistent targets: cycle {' -> '.join(map(str, cycle))} misses "
                                 f"closing by {residual:.3g} m")
     positions = sc.initial_positions()
-    for a in range(sc.n):
-        for b in range(a + 1, sc.n):
-            d = float(np.linalg.norm(positions[a] - positions[b]))
-            if d <= 2 * sc.apf.r:
-                raise ScenarioError(f"robots[{b}].position", f"robots {sc.ids[a]} and {sc.ids[b]} start "
-                                    f"{d:.3f} m apart, closer than 2r = {2 * sc.apf.r:g} m (they overlap)")
+    # The first overlapping pair in (a, b) order; a k-d tree lists the candidates (with a margin over 2r), the
+    # exact test is the same as checking all pairs.
+    close = cKDTree(positions).query_pairs(2 * sc.apf.r * (1 + 1e-9) + 1e-12, output_type="ndarray")
+    for a, b in sorted(map(tuple, close.tolist())):
+        d = float(np.linalg.norm(positions[a] - positions[b]))
+        if d <= 2 * sc.apf.r:
+            raise ScenarioError(f"robots[{b}].position", f"robots {sc.ids[a]} and {sc.ids[b]} start "
+                                f"{d:.3f} m apart, closer than 2r = {2 * sc.apf.r:g} m (they overlap)")
 
 
 def gamma_warning(sc: Scenario) -> str | None:

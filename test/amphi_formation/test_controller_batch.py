@@ -1,0 +1,89 @@
+"""One FleetController per robot (the robot nodes) against one over all robots (the batch engine): same bits.
+
+The harness plays the simulator node (``SensingModel``, ``integrate``) and the network (an event sensed by a robot
+that does not head the edge is delivered to the head before its next sample), as a lockstep ROS run does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from amphi_formation.scenario import Scenario, load_scenario
+from amphi_sim.engine import make_controller, run_batch
+from amphi_sim.fleets import grid_fleet
+from amphi_sim.world import SensingModel, command_to_body, integrate, measurements_to_world
+from conftest import CONFIG
+
+
+def lockstep_vs_batch(sc: Scenario, samples: int | None = None) -> int:
+    """Step both layouts side by side; assert every output is bitwise equal; return the number of events."""
+    controlled = sc.controlled
+    scripted = [j for j in range(sc.n) if j not in controlled]
+    yaw = sc.yaws()[controlled]
+    batch = make_controller(sc, controlled)
+    single = [make_controller(sc, [i]) for i in controlled]
+    row_of = {i: b for b, i in enumerate(controlled)}
+    heads = sc.edge_set.heads
+    sensing = SensingModel(sc)
+    p = sc.initial_positions()
+    events = 0
+    for k in range(sc.samples if samples is None else samples):
+        rel_body, valid = sensing.measure(p)
+        out = batch.step(k, measurements_to_world(rel_body, yaw), valid)
+        u = np.empty_like(out.u)
+        fired, values, missing = [], [], []
+        outs = [ctrl.step(k, measurements_to_world(rel_body[b:b + 1], yaw[b:b + 1]), valid[b:b + 1])
+                for b, ctrl in enumerate(single)]
+        for b, o in enumerate(outs):
+            u[b] = o.u[0]
+            fired += o.fired.tolist()
+            values += list(o.fired_values)
+            missing += o.missing.tolist()
+            for edge, value in zip(o.fired.tolist(), o.fired_values, strict=True):
+                if heads[edge] != controlled[b]:  # over the network to the head, used at its next sample
+                    single[row_of[int(heads[edge])]].receive_event(edge, value.copy())
+        order = np.argsort(fired, kind="stable")
+        assert np.array_equal(out.u, u), f"sample {k}: commands differ"
+        assert out.u.tobytes() == u.tobytes()  # also the sign of zeros
+        assert np.array_equal(out.fired, np.array(fired, dtype=np.int64)[order])
+        assert np.array_equal(out.fired_values, np.array(values).reshape(-1, 3)[order])
+        assert np.array_equal(np.sort(out.missing), np.sort(np.array(missing, dtype=np.int64)))
+        events += len(out.fired)
+        p = integrate(p, controlled, command_to_body(out.u, yaw), yaw, scripted, sc, (k + 1) * sc.dt)
+    return events
+
+
+def test_paper_fig8_single_equals_batch(paper_fig8: Scenario) -> None:
+    assert lockstep_vs_batch(paper_fig8) > 0
+
+
+def test_paper_tuned_single_equals_batch(paper_tuned: Scenario) -> None:
+    assert lockstep_vs_batch(paper_tuned) > 0
+
+
+def test_twelve_robots_with_remote_sensing_single_equals_batch() -> None:
+    sc = grid_fleet(12, remote_every=3, duration=6.0)
+    assert any(e.sensed_by != e.head for e in sc.edges)
+    assert lockstep_vs_batch(sc) > 0
+
+
+@pytest.mark.parametrize("sets", [
+    {"sensing.mode": "stereo", "trigger.policy": "dynamic", "trigger.c0": 0.05},
+    {"order": "table1", "edges[1].sensed_by": 1, "u_max": 0.3, "apf.variant": "continuous",
+     "robots[1].yaw": 1.0, "robots[2].yaw": -2.0},
+])
+def test_variants_single_equals_batch(sets: dict[str, object]) -> None:
+    sc = load_scenario(CONFIG / "paper_tuned.yaml", sets)
+    lockstep_vs_batch(sc, samples=600)
+
+
+def test_engine_is_the_batch_controller() -> None:
+    """run_batch takes exactly the path the harness checks (commands of the first samples agree)."""
+    sc = load_scenario(CONFIG / "paper_tuned.yaml", {"duration": 0.5})
+    result = run_batch(sc)
+    ctrl = make_controller(sc, sc.controlled)
+    sensing = SensingModel(sc)
+    yaw = sc.yaws()[sc.controlled]
+    rel_body, valid = sensing.measure(sc.initial_positions())
+    assert np.array_equal(result.commands[0], ctrl.step(0, measurements_to_world(rel_body, yaw), valid).u)
