@@ -1,0 +1,145 @@
+"""``amphi robot`` and ``amphi sim``: one node in this process, for a real robot or for a run by hand.
+
+Both resolve the scenario (``--set`` applied, validated) into a directory, write the node's ROS parameters there
+(amphi_ros.params) and run the node's ``main`` in-process with
+``--ros-args --params-file <dir>/params/<node>.yaml [-r __ns:=/robot<I>]`` followed by the user's own
+``--ros-args ...``. By hand, in separate terminals (same ``--domain-id`` everywhere)::
+
+    amphi sim   --scenario config/paper_fig8.yaml --domain-id 42 --run-dir runs/by-hand
+    amphi robot --scenario config/paper_fig8.yaml --id 1 --domain-id 42
+    amphi robot --scenario config/paper_fig8.yaml --id 2 --domain-id 42
+    amphi robot --scenario config/paper_fig8.yaml --id 3 --domain-id 42
+
+The sim sends ``/formation/start`` itself once every robot reports ready (``--no-autostart``: wait for someone
+else's), writes ``summary.json`` into its run directory when done, prints the summary table and exits; stop the
+robots with Ctrl-C. Discovery stays on this machine (LOCALHOST) unless ``--discovery-range SUBNET`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from amphi_cli import orchestrator
+from amphi_cli.common import CliError
+from amphi_cli.run import add_discovery_range
+from amphi_formation.metrics import RunSummary, format_table
+from amphi_formation.scenario import Scenario
+from amphi_ros.params import ANY_NODE, MODES, node_params, write_params
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", required=True, metavar="FILE", help="scenario YAML file")
+    p.add_argument("--mode", default="lockstep", choices=MODES, help="lockstep (default) or realtime")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key (repeatable); use the same overrides for every node of a run")
+    p.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)")
+    p.add_argument("--allow-gamma-above-bound", action="store_true",
+                   help="run even if trigger.gamma is not below the correct bound")
+    add_discovery_range(p)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    r = subparsers.add_parser(
+        "robot", help="run one robot node (on a robot, or by hand)",
+        description="Run the robot node of robot ID from SCENARIO in this process; arguments after --ros-args go "
+                    "to the node (e.g. --ros-args -p use_sim_time:=false on real hardware).")
+    _common(r)
+    r.add_argument("--id", type=int, required=True, dest="robot_id", metavar="I", help="robot id in the scenario")
+    r.add_argument("--run-dir", metavar="DIR",
+                   help="where the resolved scenario and parameters go (default: a new temporary directory)")
+    r.set_defaults(func=run_robot)
+    s = subparsers.add_parser(
+        "sim", help="run the simulator node (by hand; `amphi run` starts everything at once)",
+        description="Run the sim node for SCENARIO in this process; it writes summary.json into --run-dir and "
+                    "prints the summary table at the end. Arguments after --ros-args go to the node.")
+    _common(s)
+    s.add_argument("--run-dir", metavar="DIR", help="run directory (default runs/<scenario>-<timestamp>)")
+    s.add_argument("--no-autostart", action="store_true",
+                   help="wait for an external /formation/start instead of sending it when every robot is ready")
+    s.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
+                   help="realtime mode: sim seconds per wall second (default 1)")
+    s.set_defaults(func=run_sim)
+
+
+def _resolve(args: argparse.Namespace) -> Scenario:
+    opts = orchestrator.RunOptions(scenario=args.scenario, mode=args.mode, sets=list(args.set or []),
+                                   allow_gamma_above_bound=args.allow_gamma_above_bound)
+    if args.domain_id is not None and not 0 <= args.domain_id <= orchestrator.DOMAIN_MAX:
+        raise CliError(f"--domain-id: expected 0..{orchestrator.DOMAIN_MAX}, got {args.domain_id}")
+    return orchestrator.resolve_scenario(opts)
+
+
+def _prepare_dir(path: Path) -> Path:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"--run-dir {path}: cannot create it ({exc.strerror})") from exc
+    return path.resolve()
+
+
+def _set_environment(args: argparse.Namespace, directory: Path) -> None:
+    """This process is the node: the same ROS environment rules as the orchestrator's children."""
+    if args.domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range
+    if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
+        profile = directory / "fastdds_profile.xml"
+        profile.write_text(orchestrator.FASTDDS_PROFILE_XML)
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+
+
+def run_robot(args: argparse.Namespace) -> int:
+    sc = _resolve(args)
+    rid = args.robot_id
+    if rid not in sc.ids:
+        raise CliError(f"--id {rid}: not a robot of {sc.name} (robots {', '.join(map(str, sc.ids))})")
+    if not sc.robots[sc.index(rid)].controlled:
+        raise CliError(f"--id {rid}: robot {rid} of {sc.name} is scripted (moved by the sim), it runs no node")
+    temporary = not args.run_dir
+    directory = _prepare_dir(Path(args.run_dir) if args.run_dir
+                             else Path(tempfile.mkdtemp(prefix=f"amphi-robot{rid}-")))
+    try:
+        scenario_file = orchestrator.write_scenario(sc, directory / "scenario.yaml", args.allow_gamma_above_bound)
+        params = write_params(directory / "params" / f"robot{rid}.yaml", ANY_NODE,
+                              node_params(scenario_file, rid, args.mode, directory))
+        _set_environment(args, directory)
+        print(f"amphi robot: robot {rid} of {sc.name} ({args.mode}), parameters {params}", file=sys.stderr)
+        from amphi_ros.robot_node import main as robot_main
+
+        return robot_main(["amphi-robot", "--ros-args", "--params-file", str(params), "-r", f"__ns:=/robot{rid}",
+                           *getattr(args, "ros_args", [])])
+    finally:
+        if temporary:
+            shutil.rmtree(directory, ignore_errors=True)
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    sc = _resolve(args)
+    if not args.realtime_factor > 0:
+        raise CliError(f"--realtime-factor: must be > 0, got {args.realtime_factor:g}")
+    run_dir = Path(args.run_dir) if args.run_dir else orchestrator.default_run_dir(sc.name)
+    directory = _prepare_dir(run_dir)
+    scenario_file = orchestrator.write_scenario(sc, directory / "scenario.yaml", args.allow_gamma_above_bound)
+    values = node_params(scenario_file, None, args.mode, directory)
+    values["autostart"] = not args.no_autostart
+    values["realtime_factor"] = float(args.realtime_factor)
+    params = write_params(directory / "params" / "sim.yaml", ANY_NODE, values)
+    _set_environment(args, directory)
+    print(f"amphi sim: {sc.name} ({args.mode}), {len(sc.controlled)} robot nodes expected "
+          f"(ids {', '.join(str(sc.ids[i]) for i in sc.controlled)}), run dir {directory}", file=sys.stderr)
+    from amphi_ros.sim_node import main as sim_main
+
+    code = sim_main(["amphi-sim", "--ros-args", "--params-file", str(params), *getattr(args, "ros_args", [])])
+    summary_file = directory / "summary.json"
+    if code == 0 and summary_file.exists():
+        try:
+            print(format_table(RunSummary.from_dict(json.loads(summary_file.read_text()))))
+        except (ValueError, KeyError, TypeError) as exc:
+            print(f"amphi sim: cannot read {summary_file}: {exc}", file=sys.stderr)
+    return code

@@ -1,0 +1,60 @@
+"""``amphi run SCENARIO``: the orchestrated ROS 2 run (sim + one process per controlled robot); see
+:mod:`amphi_cli.orchestrator` for what it does and what it writes."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from amphi_cli import orchestrator
+from amphi_cli.common import CliError
+from amphi_ros.params import MODES
+
+
+def add_discovery_range(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--discovery-range", default="LOCALHOST", choices=orchestrator.DISCOVERY_RANGES,
+                   metavar="RANGE", help="ROS_AUTOMATIC_DISCOVERY_RANGE of every node (default LOCALHOST: nothing "
+                   "leaves this machine; SUBNET for robots on a network)")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser(
+        "run", help="run a scenario as a distributed ROS 2 system (sim + robot processes)",
+        description="Validate SCENARIO, write a run directory, start the sim node and one robot node per controlled "
+                    "robot, wait until all report ready, send /formation/start, show progress, print the summary. "
+                    "Exit 0 when the run completed, 1 if a node died or never became ready, 2 on bad input, "
+                    "130/143 on SIGINT/SIGTERM.")
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--mode", default="lockstep", choices=MODES,
+                   help="lockstep (deterministic, as fast as possible; default) or realtime (wall-clock steps)")
+    p.add_argument("--duration", type=float, metavar="S", help="override the scenario duration, seconds")
+    p.add_argument("--seed", type=int, metavar="N", help="override the scenario seed")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key, e.g. trigger.sigma=0.3 (repeatable)")
+    p.add_argument("--domain-id", type=int, metavar="N",
+                   help="ROS_DOMAIN_ID of the run (default: a free one in 1..232, picked from PID and clock)")
+    p.add_argument("--run-dir", metavar="DIR", help="run directory (default runs/<scenario>-<timestamp>)")
+    p.add_argument("--json", metavar="FILE", help="also write the summary as JSON (as `amphi simulate --json`)")
+    p.add_argument("--allow-gamma-above-bound", action="store_true",
+                   help="run even if trigger.gamma is not below the correct bound")
+    p.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
+                   help="give up if not every node reports ready within S wall seconds (default 60)")
+    add_discovery_range(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if getattr(args, "ros_args", None):
+        raise CliError("run: --ros-args is for `amphi robot`/`amphi sim`; use --set to change the scenario")
+    opts = orchestrator.RunOptions(
+        scenario=args.scenario, mode=args.mode, duration=args.duration, domain_id=args.domain_id, seed=args.seed,
+        sets=list(args.set or []), json_file=args.json, run_dir=args.run_dir,
+        allow_gamma_above_bound=args.allow_gamma_above_bound, discovery_range=args.discovery_range,
+        ready_timeout_s=args.ready_timeout)
+    outcome = orchestrator.run(opts)
+    if outcome.hard_exit:  # our own DDS participant hung in its teardown: do not wait for it at interpreter exit
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(outcome.exit_code)
+    return outcome.exit_code

@@ -1,0 +1,347 @@
+"""``amphi run`` (the orchestrator) and ``amphi robot``/``amphi sim``: end to end with the real node processes.
+
+Every ``amphi`` process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a ``--domain-id`` of its own
+(a free one, probed as the orchestrator does). Each test stops what it started by PID in ``finally``: the
+``amphi run`` process and every child PID listed in its run directory's ``pids.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from amphi_cli import orchestrator
+from amphi_cli.common import load
+from amphi_formation.metrics import RunSummary
+from amphi_sim.engine import run_batch
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "config"
+LONG_S = 400.0  # --duration for runs that are interrupted (never reached)
+READY_WAIT_S = 120.0  # generous: 5 python processes importing rclpy on 2 busy cores
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+
+def env() -> dict[str, str]:
+    e = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    e.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    return e
+
+
+def amphi(*args: str) -> list[str]:
+    return [sys.executable, "-m", "amphi_cli.main", *args]
+
+
+def domain() -> int:
+    return orchestrator.pick_domain_id()
+
+
+def child_pids(run_dir: Path) -> dict[str, int]:
+    try:
+        return json.loads((run_dir / "pids.json").read_text())["children"]
+    except (OSError, ValueError, KeyError):
+        return {}
+
+
+def alive(pid: int) -> bool:
+    """A running (not zombie) process with this PID."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def kill_all(run_dir: Path, proc: subprocess.Popen[bytes] | None) -> None:
+    """Last-resort cleanup: SIGKILL the ``amphi run`` process and its children, each by PID."""
+    if proc is not None and proc.poll() is None:
+        with suppress(ProcessLookupError):
+            proc.kill()
+        with suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=10)
+    for pid in child_pids(run_dir).values():
+        if alive(pid):
+            with suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+
+
+def wait_for(cond, timeout: float, what: str, proc: subprocess.Popen[bytes] | None = None,
+             err: Path | None = None) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        if proc is not None and proc.poll() is not None:
+            pytest.fail(f"amphi run exited ({proc.returncode}) while waiting for {what}:\n"
+                        + (err.read_text() if err else ""))
+        time.sleep(0.05)
+    pytest.fail(f"timed out after {timeout:g} s waiting for {what}:\n" + (err.read_text() if err else ""))
+
+
+@contextmanager
+def background_run(tmp_path: Path, scenario: str, *extra: str) -> Iterator[tuple[subprocess.Popen[bytes], Path, Path]]:
+    """``amphi run`` in the background until its nodes are ready; yields (process, run dir, stderr file)."""
+    run_dir = tmp_path / "run"
+    err = tmp_path / "stderr.txt"
+    with err.open("wb") as err_f:
+        proc = subprocess.Popen(amphi("run", str(CONFIG / scenario), "--domain-id", str(domain()),
+                                      "--run-dir", str(run_dir), *extra),
+                                stdout=subprocess.DEVNULL, stderr=err_f, env=env(), cwd=tmp_path)
+    try:
+        wait_for(lambda: "/formation/start sent" in err.read_text(), READY_WAIT_S, "readiness", proc, err)
+        assert set(child_pids(run_dir)) == {"sim", "robot1", "robot2", "robot3"}
+        yield proc, run_dir, err
+    finally:
+        kill_all(run_dir, proc)
+
+
+def owned_shm_left(run_dir: Path) -> list[str]:
+    """Stale Fast DDS /dev/shm files (nobody alive uses them) of the objects the children owned."""
+    owned = json.loads((run_dir / "logs" / "shm_cleanup.json").read_text())["owned"]
+    bases = {b for names in owned.values() for b in names}
+    assert bases, "the orchestrator recorded no Fast DDS object of its children"
+    return orchestrator.stale_shm(bases)
+
+
+# ----------------------------------------------------------------------------------- (a) end to end
+
+
+@pytest.mark.parametrize("scenario", ["paper_fig8.yaml", "paper_tuned.yaml"])
+def test_lockstep_run_equals_batch_engine(tmp_path: Path, scenario: str) -> None:
+    out_json = tmp_path / "summary.json"
+    run_dir = tmp_path / "run"
+    proc = None
+    try:
+        proc = subprocess.run(amphi("run", str(CONFIG / scenario), "--mode", "lockstep", "--domain-id", str(domain()),
+                                    "--run-dir", str(run_dir), "--json", str(out_json)),
+                              capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=280)
+    finally:
+        kill_all(run_dir, None)
+    assert proc.returncode == 0, proc.stderr
+    assert "updates U" in proc.stdout and "reduction" in proc.stdout  # the format_table summary
+    ros = RunSummary.from_dict(json.loads(out_json.read_text()))
+    ref = run_batch(load(str(CONFIG / scenario))).summary
+    assert ros.scenario == ref.scenario and ros.samples == ref.samples and ros.dt == ref.dt
+    assert [(e.edge, e.sensed_by, e.events, e.back_to_back, e.min_inter_event_s) for e in ros.edges] == \
+        [(e.edge, e.sensed_by, e.events, e.back_to_back, e.min_inter_event_s) for e in ref.edges]
+    assert [(r.robot, r.updates, r.periodic_updates, r.reduction, r.event_messages) for r in ros.robots] == \
+        [(r.robot, r.updates, r.periodic_updates, r.reduction, r.event_messages) for r in ref.robots]
+    assert ros.min_distance_pair == ref.min_distance_pair
+    assert abs(ros.min_distance_m - ref.min_distance_m) <= 1e-9
+    assert ros.min_distance_time_s == pytest.approx(ref.min_distance_time_s, abs=1e-12)
+    for a, b in zip(ros.edges, ref.edges, strict=True):
+        assert abs(a.final_error_m - b.final_error_m) <= 1e-9
+        assert abs(a.rms_error_m - b.rms_error_m) <= 1e-9
+    positions = np.load(run_dir / "positions.npy")
+    assert np.max(np.abs(positions - run_batch(load(str(CONFIG / scenario))).positions)) <= 1e-9
+    assert ros.extra["events_complete"] is True
+    # everything stopped, the run directory is complete
+    assert all(not alive(pid) for pid in child_pids(run_dir).values())
+    for name in ("scenario.yaml", "fastdds_profile.xml", "params/sim.yaml", "params/robot1.yaml",
+                 "logs/sim.log", "logs/robot3.log", "summary.json"):
+        assert (run_dir / name).is_file(), name
+    assert owned_shm_left(run_dir) == []
+
+
+# ------------------------------------------------------------------------------- (b) interrupted
+
+
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_stops_every_child_within_5_s(tmp_path: Path, sig: signal.Signals, status: int) -> None:
+    with background_run(tmp_path, "paper_tuned.yaml", "--duration", str(LONG_S)) as (proc, run_dir, err):
+        pids = child_pids(run_dir)
+        assert all(alive(p) for p in pids.values())
+        t0 = time.monotonic()
+        proc.send_signal(sig)
+        wait_for(lambda: not any(alive(p) for p in pids.values()), 5.0, "every child to exit", None, err)
+        children_s = time.monotonic() - t0
+        rc = proc.wait(timeout=max(0.1, 5.0 - (time.monotonic() - t0)))
+        exit_s = time.monotonic() - t0
+    assert rc == status, err.read_text()
+    assert children_s <= 5.0 and exit_s <= 5.0
+    assert f"interrupted by {sig.name}" in err.read_text()
+    assert owned_shm_left(run_dir) == []
+
+
+# ------------------------------------------------------------------------------- (c) a child dies
+
+
+def test_dead_child_is_reported_by_name(tmp_path: Path) -> None:
+    with background_run(tmp_path, "paper_tuned.yaml", "--duration", str(LONG_S)) as (proc, run_dir, err):
+        pids = child_pids(run_dir)
+        os.kill(pids["robot2"], signal.SIGKILL)
+        rc = proc.wait(timeout=20)
+        text = err.read_text()
+    assert rc == 1, text
+    assert "robot2" in text and "SIGKILL" in text and "logs/robot2.log" in text
+    assert all(not alive(p) for p in pids.values())
+    assert owned_shm_left(run_dir) == []  # the SIGKILLed robot's segment and ports included
+
+
+def test_readiness_timeout_names_the_missing_nodes(tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    try:
+        proc = subprocess.run(amphi("run", str(CONFIG / "paper_fig8.yaml"), "--domain-id", str(domain()),
+                                    "--run-dir", str(run_dir), "--ready-timeout", "0.2"),
+                              capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=60)
+    finally:
+        kill_all(run_dir, None)
+    assert proc.returncode == 1
+    assert "not every node became ready within 0.2 s" in proc.stderr and "robot1" in proc.stderr
+    assert all(not alive(p) for p in child_pids(run_dir).values())
+
+
+# ------------------------------------------------------------------------------ (d) bad input
+
+
+@pytest.mark.parametrize("args, words", [
+    (["{bad}"], ["robots[1].position"]),
+    (["{missing}"], ["cannot read file"]),
+    (["{fig8}", "--set", "trigger.gamma=0.5", "--set", "allow_gamma_above_bound=false"], ["trigger.gamma", "bound"]),
+    (["{fig8}", "--domain-id", "999"], ["--domain-id"]),
+    (["{fig8}", "--mode", "fast"], ["--mode"]),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path: Path, args: list[str], words: list[str]) -> None:
+    bad = tmp_path / "bad.yaml"
+    text = (CONFIG / "paper_fig8.yaml").read_text().replace("position: [0.5, 0.0, 0.0]", "position: [0.5, 0.0]")
+    assert text != (CONFIG / "paper_fig8.yaml").read_text()
+    bad.write_text(text)
+    paths = {"bad": str(bad), "missing": str(tmp_path / "nope.yaml"), "fig8": str(CONFIG / "paper_fig8.yaml")}
+    run_dir = tmp_path / "run"
+    proc = subprocess.run(amphi("run", *[a.format(**paths) for a in args], "--run-dir", str(run_dir)),
+                          capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("amphi: error:"), proc.stderr
+    assert all(w in lines[0] for w in words), lines[0]
+    assert not run_dir.exists()  # nothing written, nothing started
+
+
+@pytest.mark.parametrize("args, words", [
+    (["robot", "--scenario", "{fig8}", "--id", "4"], ["--id 4", "scripted"]),
+    (["robot", "--scenario", "{fig8}", "--id", "7"], ["--id 7", "not a robot"]),
+    (["robot", "--scenario", "{missing}", "--id", "1"], ["cannot read file"]),
+    (["sim", "--scenario", "{fig8}", "--realtime-factor", "0"], ["--realtime-factor"]),
+])
+def test_single_node_bad_input_is_one_line_exit_2(tmp_path: Path, args: list[str], words: list[str]) -> None:
+    paths = {"missing": str(tmp_path / "nope.yaml"), "fig8": str(CONFIG / "paper_fig8.yaml")}
+    proc = subprocess.run(amphi(*[a.format(**paths) for a in args], "--domain-id", str(domain())),
+                          capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("amphi: error:"), proc.stderr
+    assert all(w in lines[0] for w in words), lines[0]
+
+
+# --------------------------------------------------------------------- amphi sim + amphi robot by hand
+
+
+def test_single_nodes_by_hand(tmp_path: Path) -> None:
+    """``amphi sim`` (autostart) and three ``amphi robot`` in one domain: the same result as the batch engine."""
+    d = str(domain())
+    fig8 = str(CONFIG / "paper_fig8.yaml")
+    procs: list[subprocess.Popen[str]] = []
+    try:
+        robots = [subprocess.Popen(amphi("robot", "--scenario", fig8, "--id", str(i), "--set", "duration=5",
+                                         "--domain-id", d), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                   text=True, env=env(), cwd=tmp_path) for i in (1, 2, 3)]
+        procs += robots
+        sim = subprocess.Popen(amphi("sim", "--scenario", fig8, "--set", "duration=5", "--domain-id", d,
+                                     "--run-dir", str(tmp_path / "run")),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(), cwd=tmp_path)
+        procs.append(sim)
+        out, sim_err = sim.communicate(timeout=150)
+        assert sim.returncode == 0, sim_err
+        assert "updates U" in out
+        for r in robots:
+            r.send_signal(signal.SIGINT)
+        for r in robots:
+            r.wait(timeout=10)
+            assert r.returncode == 0, r.stderr.read() if r.stderr else ""
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+    ros = RunSummary.from_dict(json.loads((tmp_path / "run" / "summary.json").read_text()))
+    ref = run_batch(load(fig8, ["duration=5"])).summary
+    assert [e.events for e in ros.edges] == [e.events for e in ref.edges]
+    assert [r.updates for r in ros.robots] == [r.updates for r in ref.robots]
+
+
+# ---------------------------------------------------------------------------------- pieces, no ROS
+
+
+def test_prepare_writes_the_run_directory(tmp_path: Path) -> None:
+    opts = orchestrator.RunOptions(str(CONFIG / "paper_fig8.yaml"), mode="realtime", duration=3.0, seed=7,
+                                   sets=["trigger.sigma=0.3"], domain_id=17, run_dir=str(tmp_path / "r"))
+    plan = orchestrator.prepare(opts, base_env={"PATH": "/bin"}, python="/py")
+    assert plan.domain_id == 17 and plan.mode == "realtime"
+    assert [c.name for c in plan.children] == ["sim", "robot1", "robot2", "robot3"]
+    assert [c.node for c in plan.children] == ["/sim", "/robot1/robot", "/robot2/robot", "/robot3/robot"]
+    assert plan.children[2].argv[:3] == ["/py", "-m", "amphi_ros.robot_node"]
+    assert plan.children[2].argv[-2:] == ["-r", "__ns:=/robot2"]
+    assert plan.env["ROS_DOMAIN_ID"] == "17" and plan.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert plan.env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(plan.run_dir / "fastdds_profile.xml")
+    assert plan.env["PATH"] == "/bin"
+    resolved = load(str(plan.scenario_file))
+    assert resolved.duration == 3.0 and resolved.seed == 7 and resolved.trigger.sigma.tolist() == [0.3] * 4
+    import yaml
+
+    params = yaml.safe_load((plan.run_dir / "params" / "robot2.yaml").read_text())
+    assert params == {"/robot2/robot": {"ros__parameters": {
+        "scenario_file": str(plan.scenario_file), "mode": "realtime", "run_dir": str(plan.run_dir),
+        "robot_id": 2, "use_sim_time": True}}}
+    assert "<initialAnnouncements>" in (plan.run_dir / "fastdds_profile.xml").read_text()
+
+
+def test_prepare_keeps_a_users_dds_profile_and_refuses_a_used_run_dir(tmp_path: Path) -> None:
+    opts = orchestrator.RunOptions(str(CONFIG / "paper_fig8.yaml"), domain_id=5, run_dir=str(tmp_path / "r"))
+    plan = orchestrator.prepare(opts, base_env={"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"})
+    assert plan.profile_file is None and plan.env["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/mine.xml"
+    with pytest.raises(orchestrator.CliError, match="not empty"):
+        orchestrator.prepare(opts)
+
+
+def test_pick_domain_id_skips_domains_in_use() -> None:
+    busy = {5, 6, 7}
+    assert orchestrator.pick_domain_id(lambda d: d in busy, start=4) == 8
+    assert orchestrator.pick_domain_id(lambda d: False, start=231) == 232
+    assert orchestrator.pick_domain_id(lambda d: False, start=232) == 1
+    assert 1 <= orchestrator.pick_domain_id() <= 232
+    with pytest.raises(orchestrator.CliError, match="no free ROS domain"):
+        orchestrator.pick_domain_id(lambda d: True)
+
+
+def test_shm_names() -> None:
+    assert orchestrator.shm_base("sem.fastrtps_port7411_mutex") == "fastrtps_port7411"
+    assert orchestrator.shm_base("fastrtps_port7411_el") == "fastrtps_port7411"
+    assert orchestrator.shm_base("fastrtps_0a1b2c") == "fastrtps_0a1b2c"
+    assert orchestrator._shm_name("/dev/shm/fastrtps_0a1b (deleted)") == "fastrtps_0a1b"
+    assert orchestrator._shm_name("/dev/shm/lttng-ust-wait-6") is None
+
+
+def test_run_summary_round_trips_through_json(paper_fig8) -> None:
+    s = run_batch(paper_fig8).summary
+    s.extra["mode"] = "lockstep"
+    back = RunSummary.from_dict(json.loads(s.to_json()))
+    assert back == s
+
+
+def test_progress_line() -> None:
+    line = orchestrator.Progress.line({"sample": "200", "samples": "800", "sim_time_s": "10.000",
+                                       "sim_per_wall": "12.34", "events": "57", "held_commands": "0"}, 40.0)
+    assert line == "sim t = 10.000 / 40 s ( 25.0%)  12.3x real time  events 57"
+    assert "real-time factor -" in orchestrator.Progress.line({"sim_per_wall": "none"}, 40.0)
