@@ -47,4 +47,4 @@ def load(path: str, sets: Sequence[str] | None = None) -> Scenario:
                 rigs_for(sc, rtype)
         return sc
     except ScenarioError as exc:
-        raise CliError(f"{path}: {exc}") from exc
+        raise CliError(str(exc) if exc.field == str(Path(path)) else f"{path}: {exc}") from exc
