@@ -52,6 +52,8 @@ from amphi_cli.common import CliError, load
 from amphi_formation.metrics import RunSummary, format_table
 from amphi_formation.scenario import Scenario, ScenarioError, require_gamma_ok
 from amphi_ros.params import MODES, node_params, write_params
+from amphi_ros.recorder_node import FULL_NAME as RECORDER_NODE
+from amphi_ros.recorder_node import recorder_command, recorder_params
 
 EXIT_OK, EXIT_FAILED = 0, 1
 EXIT_SIGNAL_BASE = 128  # exit status 128 + signal number: 130 for SIGINT, 143 for SIGTERM
@@ -120,6 +122,7 @@ class RunOptions:
     allow_gamma_above_bound: bool = False
     discovery_range: str = "LOCALHOST"
     ready_timeout_s: float = 60.0
+    record: str | None = None  # bag directory (amphi run --record DIR)
 
 
 @dataclass
@@ -240,6 +243,8 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
         raise CliError(f"--domain-id: expected 0..{DOMAIN_MAX}, got {opts.domain_id}")
     if not opts.ready_timeout_s > 0:
         raise CliError(f"--ready-timeout: must be > 0, got {opts.ready_timeout_s:g}")
+    if opts.record is not None and Path(opts.record).exists():
+        raise CliError(f"--record {opts.record}: exists (choose a new bag directory)")
     sc = resolve_scenario(opts)
     env0 = dict(os.environ if base_env is None else base_env)
     run_dir = Path(opts.run_dir) if opts.run_dir else default_run_dir(sc.name)
@@ -272,6 +277,11 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
                                   [python, "-m", "amphi_ros.robot_node", "--ros-args", "--params-file", str(params),
                                    "-r", f"__ns:=/robot{rid}"],
                                   run_dir / "logs" / f"{name}.log"))
+    if opts.record is not None:  # last, so the sequential stop ends it last and it sees every message
+        params = write_params(run_dir / "params" / "recorder.yaml", RECORDER_NODE,
+                              recorder_params(str(Path(opts.record).resolve()), scenario_file, opts.mode))
+        children.append(ChildSpec("recorder", RECORDER_NODE, [python, *recorder_command(params)[1:]],
+                                  run_dir / "logs" / "recorder.log"))
     env = ros_environment(env0, domain, opts.discovery_range, profile, run_dir / "logs" / "ros")
     return RunPlan(sc, opts.mode, run_dir, scenario_file, profile, domain, children, env)
 

@@ -129,7 +129,7 @@ def plot_events(rec: RunRecord, path: Path) -> None:
     ax.set_ylim(0.4, sc.m + 0.6)
     ax.invert_yaxis()
     ax.set_xlabel("t [s]")
-    ax.set_title(f"{sc.name}: event moments per edge (count in brackets; colour = head robot)")
+    ax.set_title(f"{sc.name}: event moments per edge\n(count in brackets; colour = head robot)", fontsize=10)
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -186,9 +186,20 @@ def plot_inter_event(rec: RunRecord, path: Path) -> None:
     gaps = [np.diff(np.flatnonzero(rec.events[:, l])) * sc.dt for l in range(sc.m)]
     allgaps = np.concatenate([g for g in gaps if len(g)]) if any(len(g) for g in gaps) else np.array([sc.dt])
     bins = np.logspace(np.log10(sc.dt * 0.9), np.log10(max(allgaps.max(), sc.dt) * 1.1), 30)
-    for l, e in enumerate(sc.edges):
-        if len(gaps[l]):
-            ax.hist(gaps[l], bins=bins, histtype="step", color=colours[e.head], lw=1.2, label=_edge_labels(sc)[l])
+    # side-by-side bars per bin (gaps are multiples of dt, so overlaid outlines would hide each other);
+    # edges with the same head share its colour and are told apart by hatching
+    shown = [l for l in range(sc.m) if len(gaps[l])]
+    if shown:
+        _, _, containers = ax.hist([gaps[l] for l in shown], bins=bins,
+                                   color=[colours[sc.edges[l].head] for l in shown],
+                                   label=[_edge_labels(sc)[l] for l in shown], edgecolor="white", lw=0.3)
+        hatches = ["", "///", "...", "xxx", "\\\\"]
+        seen: dict[int, int] = {}
+        for l, container in zip(shown, containers, strict=True):
+            head = sc.edges[l].head
+            seen[head] = seen.get(head, -1) + 1
+            for patch in container:
+                patch.set_hatch(hatches[seen[head] % len(hatches)])
     ax.set_xscale("log")
     ax.axvline(sc.dt, color="k", ls=":", lw=0.8, label=f"dt = {sc.dt:g} s")
     ax.set_xlabel("time between consecutive events [s]")

@@ -40,6 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    help="run even if trigger.gamma is not below the correct bound")
     p.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
                    help="give up if not every node reports ready within S wall seconds (default 60)")
+    p.add_argument("--record", metavar="DIR",
+                   help="record every topic into a rosbag2 (MCAP) bag DIR (see amphi report)")
     add_discovery_range(p)
     p.set_defaults(func=run)
 
@@ -51,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         scenario=args.scenario, mode=args.mode, duration=args.duration, domain_id=args.domain_id, seed=args.seed,
         sets=list(args.set or []), json_file=args.json, run_dir=args.run_dir,
         allow_gamma_above_bound=args.allow_gamma_above_bound, discovery_range=args.discovery_range,
-        ready_timeout_s=args.ready_timeout)
+        ready_timeout_s=args.ready_timeout, record=args.record)
     outcome = orchestrator.run(opts)
     if outcome.hard_exit:  # our own DDS participant hung in its teardown: do not wait for it at interpreter exit
         sys.stdout.flush()

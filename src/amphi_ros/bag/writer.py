@@ -6,6 +6,12 @@ every ``split_seconds`` of wall time (``<bag>_0.mcap``, ``<bag>_1.mcap``, ...) a
 replaces metadata.yaml. A SIGKILL loses only the messages of the split still open: at most
 ``split_seconds`` plus the time to close one split (a few tens of ms). :func:`~amphi_ros.bag.repair.repair`
 recovers complete chunks of that split and re-counts the bag.
+
+Latched topics (``repeat_latched``) have their newest message written again at the start of every later split,
+stamped with the timestamp of the message that opens the split (what rosbag2 >= 0.33 does with
+``--repeat-transient-local``), so each storage file opens alone in Foxglove with the start signal and the
+current formation. Readers that need each message once drop a repeat by its bytes: it equals the topic's
+previous message.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import math
 import shutil
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -57,6 +63,8 @@ class BagWriter:
         split_seconds: Wall time after which the open storage file is closed (the crash-loss bound).
         fsync: Also fsync closed files and metadata.yaml (protects against power loss, not needed for a
             killed process).
+        repeat_latched: Declared topics whose newest message is re-written at the start of every later split
+            (counted in the file's and the bag's message counts, and in :attr:`repeated_count`).
     """
 
     def __init__(
@@ -67,6 +75,7 @@ class BagWriter:
         split_seconds: float = 1.0,
         *,
         fsync: bool = False,
+        repeat_latched: Collection[str] = (),
     ) -> None:
         if not (math.isfinite(split_seconds) and split_seconds > 0):
             msg = f"split_seconds must be a positive number, got {split_seconds!r}"
@@ -80,6 +89,12 @@ class BagWriter:
         self.fsync = fsync
         self._records = topic_records(topics)
         self._topics = frozenset(x.name for x in self._records)
+        if unknown := sorted(set(repeat_latched) - self._topics):
+            msg = f"repeat_latched topics were not declared: {', '.join(unknown)}"
+            raise ValueError(msg)
+        self._repeat = frozenset(repeat_latched)
+        self._latched: dict[str, bytes] = {}  # newest message of each repeat_latched topic (insertion order)
+        self._repeated = 0
         self._custom_data = dict(custom_data)
         self._builder = MetadataBuilder(self._records, self._custom_data)
 
@@ -106,8 +121,13 @@ class BagWriter:
 
     @property
     def message_count(self) -> int:
-        """Messages written so far (including the open split)."""
+        """Messages written so far (including the open split), without the repeats of latched messages."""
         return self._written
+
+    @property
+    def repeated_count(self) -> int:
+        """Latched messages re-written at the start of a split (see ``repeat_latched``)."""
+        return self._repeated
 
     def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:
         """Append one CDR-serialized message (e.g. rclpy's raw subscription bytes), unchanged.
@@ -126,8 +146,14 @@ class BagWriter:
             self._check_usable()
             if self._split is None:
                 self._split = self._open_split()
+                for name, latched in self._latched.items():
+                    if name != topic:
+                        self._split.write(name, timestamp_ns, latched)
+                        self._repeated += 1
             self._split.write(topic, timestamp_ns, data)
             self._written += 1
+            if topic in self._repeat:
+                self._latched[topic] = bytes(data)
 
     def rotate(self) -> FileStats | None:
         """Close the open split now (if it has messages); the next message starts a new one."""

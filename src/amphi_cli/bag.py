@@ -1,0 +1,47 @@
+"""``amphi bag info BAG`` (like ``ros2 bag info``) and ``amphi bag repair BAG`` (after a crashed recorder)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from amphi_cli.common import CliError
+from amphi_ros.bag import MetadataError, bag_info, format_bag_info, repair
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("bag", help="inspect or repair a recorded bag")
+    sub = p.add_subparsers(dest="bag_command", required=True, parser_class=type(p))
+    info = sub.add_parser("info", help="files, size, storage, duration, start/end, per-topic type and count")
+    info.add_argument("bag", help="bag directory")
+    info.set_defaults(func=run_info)
+    fix = sub.add_parser("repair", help="make a bag whose recorder was killed readable; rebuild metadata.yaml")
+    fix.add_argument("bag", help="bag directory (no recorder may be writing it)")
+    fix.set_defaults(func=run_repair)
+
+
+def _bag_dir(path: str) -> Path:
+    bag = Path(path)
+    if not bag.is_dir():
+        raise CliError(f"{bag}: not a bag directory")
+    return bag
+
+
+def run_info(args: argparse.Namespace) -> int:
+    bag = _bag_dir(args.bag)
+    try:
+        info = bag_info(bag)
+    except MetadataError as exc:
+        raise CliError(f"{exc} (amphi bag repair {bag})") from None
+    print(format_bag_info(info), end="")
+    return 0
+
+
+def run_repair(args: argparse.Namespace) -> int:
+    bag = _bag_dir(args.bag)
+    try:
+        report = repair(bag)
+    except (OSError, MetadataError) as exc:
+        raise CliError(f"{bag}: repair failed: {exc}") from None
+    print(report.format())
+    return 0
