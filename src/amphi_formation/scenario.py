@@ -562,6 +562,8 @@ def _parse_apf(raw: Mapping[str, Any]) -> ApfParams:
     d = _mapping(raw.get("apf", {}), "apf")
     _known_keys(d, {"variant", "eta", "r", "d0"}, "apf")
     variant = d.get("variant", "continuous")
+    if variant is False:  # YAML 1.1 reads a bare `off` as false
+        variant = "off"
     if variant not in APF_VARIANTS:
         raise ScenarioError("apf.variant", f"must be one of {', '.join(APF_VARIANTS)}, got {variant!r}")
     if "r" not in d:

@@ -11,7 +11,7 @@ from conftest import CONFIG
 
 def periodic_no_apf(**sets: object) -> Scenario:
     return load_scenario(CONFIG / "paper_fig8.yaml",
-                         {"trigger.policy": "periodic", "apf.variant": "off", **sets})
+                         {"trigger.policy": "periodic", "apf.variant": False, **sets})
 
 
 def test_periodic_without_apf_is_the_affine_map() -> None:
