@@ -118,7 +118,14 @@ def owned_shm_left(run_dir: Path) -> list[str]:
 # ----------------------------------------------------------------------------------- (a) end to end
 
 
-@pytest.mark.parametrize("scenario", ["paper_fig8.yaml", "paper_tuned.yaml"])
+FORMED_WITHIN_M = {"paper_fig8.yaml": 1e-3, "paper_tuned.yaml": 1e-3, "stereo_triangle.yaml": 0.05,
+                   "moving_target.yaml": 0.7, "reshape.yaml": 0.05, "crossing.yaml": 0.01, "fleet_v12.yaml": 0.05}
+
+
+# The paper scenarios (issue 3) and the scenarios beyond the paper (issue 5: stereo noise, a moving target, a
+# reshape through /formation/links, an APF-decided crossing, the 12-robot V in 13 processes).
+@pytest.mark.parametrize("scenario", ["paper_fig8.yaml", "paper_tuned.yaml", "stereo_triangle.yaml",
+                                      "moving_target.yaml", "reshape.yaml", "crossing.yaml", "fleet_v12.yaml"])
 def test_lockstep_run_equals_batch_engine(tmp_path: Path, scenario: str) -> None:
     out_json = tmp_path / "summary.json"
     run_dir = tmp_path / "run"
@@ -147,6 +154,9 @@ def test_lockstep_run_equals_batch_engine(tmp_path: Path, scenario: str) -> None
     positions = np.load(run_dir / "positions.npy")
     assert np.max(np.abs(positions - run_batch(load(str(CONFIG / scenario))).positions)) <= 1e-9
     assert ros.extra["events_complete"] is True
+    # the formation is reached (moving_target: within the consensus ramp lag it reports, no feed-forward)
+    assert max(e.final_error_m for e in ros.edges) < FORMED_WITHIN_M[scenario]
+    assert ros.min_distance_m > 2 * ros.radius_m
     # everything stopped, the run directory is complete
     assert all(not alive(pid) for pid in child_pids(run_dir).values())
     for name in ("scenario.yaml", "fastdds_profile.xml", "params/sim.yaml", "params/robot1.yaml",
