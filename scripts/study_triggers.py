@@ -37,6 +37,7 @@ import matplotlib.patches  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from amphi_cli.common import progress  # noqa: E402
 from amphi_formation.metrics import edge_error_norms  # noqa: E402
 from amphi_formation.scenario import Scenario, load_scenario  # noqa: E402
 from amphi_sim.engine import BatchResult, run_batch  # noqa: E402
@@ -96,18 +97,6 @@ def _run_job(job: tuple[str, dict[str, Any]]) -> tuple[str, dict[str, Any]]:
     path, overrides = job
     sc = load_scenario(path, overrides)
     return json.dumps([path, overrides], sort_keys=True), run_metrics(run_batch(sc))
-
-
-def progress(done: int, total: int, started: float, what: str) -> None:
-    width = 30
-    filled = int(width * done / total)
-    elapsed = time.monotonic() - started
-    eta = elapsed / done * (total - done) if done else 0.0
-    sys.stderr.write(f"\r{what}: [{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, "
-                     f"{elapsed:.0f} s elapsed, ~{eta:.0f} s left ")
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
 
 
 def run_all(jobs: Sequence[tuple[str, dict[str, Any]]], workers: int, what: str) -> dict[str, dict[str, Any]]:

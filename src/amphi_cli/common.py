@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -48,3 +49,17 @@ def load(path: str, sets: Sequence[str] | None = None) -> Scenario:
         return sc
     except ScenarioError as exc:
         raise CliError(str(exc) if exc.field == str(Path(path)) else f"{path}: {exc}") from exc
+
+
+def progress(done: int, total: int, started: float, what: str = "") -> None:
+    """A one-line progress bar on stderr: ``[###...] done/total runs, elapsed, ~left`` (``started``: monotonic)."""
+    width = 30
+    filled = int(width * done / total)
+    elapsed = time.monotonic() - started
+    eta = elapsed / done * (total - done) if done else 0.0
+    label = f"{what}: " if what else ""
+    sys.stderr.write(f"\r{label}[{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, "
+                     f"{elapsed:.1f} s elapsed, ~{eta:.1f} s left ")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()

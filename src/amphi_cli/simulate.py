@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from amphi_cli.common import CliError, load, parse_sets
+from amphi_cli.common import CliError, load, parse_sets, progress
 from amphi_formation.metrics import format_table
 from amphi_formation.scenario import ScenarioError, require_gamma_ok
 from amphi_sim.engine import run_batch
@@ -51,19 +51,6 @@ def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
             raise CliError(f"--sweep {item!r}: count must be at least 1")
         out.append((key.strip(), values))
     return out
-
-
-def progress(done: int, total: int, started: float) -> None:
-    """A one-line progress bar on stderr."""
-    width = 30
-    filled = int(width * done / total)
-    elapsed = time.monotonic() - started
-    eta = elapsed / done * (total - done) if done else 0.0
-    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, "
-                     f"{elapsed:.1f} s elapsed, ~{eta:.1f} s left")
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
 
 
 def run(args: argparse.Namespace) -> int:
