@@ -63,6 +63,8 @@ FASTDDS_PORT_BASE, FASTDDS_DOMAIN_GAIN, FASTDDS_METATRAFFIC_UNICAST = 7400, 250,
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
 
 STOP_STEP_S = 2.0  # SIGINT -> SIGTERM -> SIGKILL spacing
+RESTART_BACKOFF_S = 0.5  # first restart of a dead robot after this long, then 1, 2, ... s (at most 4 s)
+RESTART_BACKOFF_MAX_S = 4.0
 SEQUENTIAL_STOP_S = 1.0  # normal end: each robot gets this long to leave before the next one is asked
 ROS_CLOSE_S = 0.3  # the orchestrator's own node leaves first; a longer teardown continues while children stop
 ROS_TEARDOWN_S = 0.5  # ... and is given up (os._exit at the end) after this much more
@@ -123,6 +125,11 @@ class RunOptions:
     discovery_range: str = "LOCALHOST"
     ready_timeout_s: float = 60.0
     record: str | None = None  # bag directory (amphi run --record DIR)
+    restart: bool | None = None  # restart a robot process that dies mid-run (None: on in realtime, off in lockstep)
+    max_restarts: int = 3  # per robot, with exponential backoff (RESTART_BACKOFF_S, doubled each time)
+    realtime_factor: float = 1.0  # realtime mode: sim seconds per wall second
+    robots_per_process: int = 1  # K > 1: fleet mode, K robot nodes per process (amphi_ros.fleet_host)
+    single_process: bool = False  # the sim and every robot node in one process (amphi_ros.fleet_host --sim)
 
 
 @dataclass
@@ -133,6 +140,7 @@ class ChildSpec:
     node: str  # fully qualified node name, the name of its /diagnostics status
     argv: list[str]
     log: Path
+    more_nodes: list[str] = field(default_factory=list)  # fleet mode: the other nodes this process hosts
 
 
 @dataclass
@@ -153,6 +161,34 @@ def robot_child(robot_id: int) -> str:
 
 def robot_node(robot_id: int) -> str:
     return f"/robot{robot_id}/{ROBOT_NODE_NAME}"
+
+
+def robot_children(robots: Sequence[tuple[int, Path]], per_process: int, python: str, scenario_file: Path,
+                   log_dir: Path) -> list[ChildSpec]:
+    """The robot processes: one ``amphi_ros.robot_node`` per robot (``per_process`` 1), else fleet hosts of up to
+    ``per_process`` robots each (``amphi_ros.fleet_host``, child ``robots1-3``), in scenario order.
+
+    ``robots``: (robot id, its params file) of every controlled robot.
+    """
+    if per_process == 1:
+        return [ChildSpec(robot_child(rid), robot_node(rid),
+                          [python, "-m", "amphi_ros.robot_node", "--ros-args", "--params-file", str(params),
+                           "-r", f"__ns:=/robot{rid}"], log_dir / f"{robot_child(rid)}.log")
+                for rid, params in robots]
+    from amphi_ros.fleet_host import format_ids
+
+    out = []
+    for start in range(0, len(robots), per_process):
+        group = robots[start:start + per_process]
+        ids = [rid for rid, _ in group]
+        name = f"robots{format_ids(ids)}" if len(ids) > 1 else robot_child(ids[0])
+        argv = [python, "-m", "amphi_ros.fleet_host", "--robots", ",".join(map(str, ids)),
+                "--scenario", str(scenario_file), "--ros-args"]
+        for _, params in group:
+            argv += ["--params-file", str(params)]
+        out.append(ChildSpec(name, robot_node(ids[0]), argv, log_dir / f"{name}.log",
+                             [robot_node(rid) for rid in ids[1:]]))
+    return out
 
 
 def resolve_scenario(opts: RunOptions) -> Scenario:
@@ -243,6 +279,18 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
         raise CliError(f"--domain-id: expected 0..{DOMAIN_MAX}, got {opts.domain_id}")
     if not opts.ready_timeout_s > 0:
         raise CliError(f"--ready-timeout: must be > 0, got {opts.ready_timeout_s:g}")
+    if opts.restart and opts.mode != "realtime":
+        raise CliError("--restart: only in realtime mode (a lockstep sim waits for every robot's command of each "
+                       "sample, and a restarted robot never received that sample's measurement)")
+    if opts.max_restarts < 0:
+        raise CliError(f"--max-restarts: must be >= 0, got {opts.max_restarts}")
+    if not opts.realtime_factor > 0:
+        raise CliError(f"--realtime-factor: must be > 0, got {opts.realtime_factor:g}")
+    if isinstance(opts.robots_per_process, bool) or not isinstance(opts.robots_per_process, int) \
+            or opts.robots_per_process < 1:
+        raise CliError(f"--robots-per-process: must be an integer >= 1, got {opts.robots_per_process!r}")
+    if opts.single_process and opts.robots_per_process != 1:
+        raise CliError("--single-process: the sim hosts every robot node; leave out --robots-per-process")
     if opts.record is not None and Path(opts.record).exists():
         raise CliError(f"--record {opts.record}: exists (choose a new bag directory)")
     sc = resolve_scenario(opts)
@@ -264,19 +312,25 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
     domain = opts.domain_id if opts.domain_id is not None else pick_domain_id()
     children: list[ChildSpec] = []
     sim_params = write_params(run_dir / "params" / "sim.yaml", SIM_NODE,
-                              node_params(scenario_file, None, opts.mode, run_dir))
+                              {**node_params(scenario_file, None, opts.mode, run_dir),
+                               "realtime_factor": float(opts.realtime_factor)})
     children.append(ChildSpec(SIM_CHILD, SIM_NODE,
                               [python, "-m", "amphi_ros.sim_node", "--ros-args", "--params-file", str(sim_params)],
                               run_dir / "logs" / f"{SIM_CHILD}.log"))
+    robot_params: dict[int, Path] = {}
     for i in sc.controlled:
         rid = sc.ids[i]
-        name = robot_child(rid)
-        params = write_params(run_dir / "params" / f"{name}.yaml", robot_node(rid),
-                              node_params(scenario_file, rid, opts.mode, run_dir))
-        children.append(ChildSpec(name, robot_node(rid),
-                                  [python, "-m", "amphi_ros.robot_node", "--ros-args", "--params-file", str(params),
-                                   "-r", f"__ns:=/robot{rid}"],
-                                  run_dir / "logs" / f"{name}.log"))
+        robot_params[rid] = write_params(run_dir / "params" / f"{robot_child(rid)}.yaml", robot_node(rid),
+                                         node_params(scenario_file, rid, opts.mode, run_dir))
+    if opts.single_process:  # one child, named "sim": it ends (exit 0) when the sim has finished
+        argv = [python, "-m", "amphi_ros.fleet_host", "--sim", "--robots", ",".join(map(str, robot_params)),
+                "--scenario", str(scenario_file), "--ros-args", "--params-file", str(sim_params)]
+        for params in robot_params.values():
+            argv += ["--params-file", str(params)]
+        children[0] = ChildSpec(SIM_CHILD, SIM_NODE, argv, children[0].log, [robot_node(r) for r in robot_params])
+    else:
+        children += robot_children(list(robot_params.items()), opts.robots_per_process, python, scenario_file,
+                                   run_dir / "logs")
     if opts.record is not None:  # last, so the sequential stop ends it last and it sees every message
         params = write_params(run_dir / "params" / "recorder.yaml", RECORDER_NODE,
                               recorder_params(str(Path(opts.record).resolve()), scenario_file, opts.mode))
@@ -508,6 +562,7 @@ class Supervisor:
         self.env = dict(env)
         self.cwd = cwd
         self.children: list[Child] = []
+        self.restarts: dict[str, int] = {}  # child name -> how often it was restarted
         self._reported: set[int] = set()
         self._last_snapshot = 0.0
 
@@ -521,6 +576,19 @@ class Supervisor:
                                         env=self.env, cwd=self.cwd, start_new_session=True,
                                         preexec_fn=_die_with_parent)
             self.children.append(Child(spec, proc, time.monotonic()))
+
+    def restart(self, dead: Child) -> Child:
+        """Start ``dead``'s process again (same command, same log, appended); its stale /dev/shm files go first."""
+        remove_stale_shm(dead.shm, [dead.pid])
+        spec = dead.spec
+        with spec.log.open("ab") as log:
+            log.write(f"# amphi run: restart after {describe_status(dead.proc.returncode)}\n".encode())
+            log.flush()
+            proc = subprocess.Popen(spec.argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                    env=self.env, cwd=self.cwd, start_new_session=True, preexec_fn=_die_with_parent)
+        child = Child(spec, proc, time.monotonic())
+        self.children.append(child)
+        return child
 
     def write_pids(self, path: Path) -> None:
         data = {"orchestrator": os.getpid(), "children": {c.name: c.pid for c in self.children}}
@@ -844,6 +912,9 @@ def run(opts: RunOptions, out: IO[str] | None = None, err: IO[str] | None = None
                 summary = read_summary(plan.run_dir)
                 summary.extra["run_dir"] = str(plan.run_dir)
                 summary.extra["domain_id"] = plan.domain_id
+                restarts = {c.name: n for c in plan.children if (n := sup.restarts.get(c.name, 0))}
+                if restarts:
+                    summary.extra["restarts"] = restarts
                 outcome.summary = summary
                 out.write(format_table(summary) + "\n")
                 out.flush()
@@ -866,6 +937,11 @@ def run(opts: RunOptions, out: IO[str] | None = None, err: IO[str] | None = None
                 outcome.hard_exit = True
                 _say(err, "amphi run: warning: the orchestrator's own DDS participant did not shut down")
             removed = sup.cleanup_shm(plan.run_dir / "logs" / "shm_cleanup.json")
+            if opts.record is not None and outcome.exit_code == EXIT_FAILED:
+                rec = [c for c in sup.children if c.name == "recorder"]
+                if rec and rec[-1].proc.returncode == 0:
+                    _say(err, f"amphi run: the run stopped early; the bag {opts.record} was closed and holds "
+                              f"everything up to the failure (amphi bag info {opts.record})")
             forced = sup.forced()
             if forced:
                 _say(err, "amphi run: had to force " + ", ".join(
@@ -885,10 +961,12 @@ def _supervise(plan: RunPlan, opts: RunOptions, sup: Supervisor, mon: RosMonitor
 
     Raises RunError when a child exits before that or readiness times out."""
     sc = plan.scenario
-    nodes = {c.node: c.name for c in plan.children}
+    nodes = {node: c.name for c in plan.children for node in (c.node, *c.more_nodes)}
     t_spawn = time.monotonic()
     started = False
     last_sim_status: dict[str, str] = {}
+    restart = opts.restart if opts.restart is not None else plan.mode == "realtime"
+    pending: dict[str, tuple[float, Child]] = {}  # robot -> (when to restart it, its dead process)
     while True:
         mon.spin_once()
         sup.snapshot_shm()
@@ -900,9 +978,26 @@ def _supervise(plan: RunPlan, opts: RunOptions, sup: Supervisor, mon: RosMonitor
                 progress.update(mon.status.get(SIM_NODE, last_sim_status), force=True)
                 return EXIT_OK
             what = f"exited unexpectedly ({describe_status(rc)})"
+            if restart and started and c.name.startswith("robot"):
+                n = sup.restarts.get(c.name, 0)
+                if n < opts.max_restarts:
+                    delay = min(RESTART_BACKOFF_S * 2 ** n, RESTART_BACKOFF_MAX_S)
+                    sup.restarts[c.name] = n + 1
+                    pending[c.name] = (time.monotonic() + delay, c)
+                    progress.message(f"amphi run: {c.name} (pid {c.pid}) {what}; restarting it in {delay:g} s "
+                                     f"(restart {n + 1} of at most {opts.max_restarts})")
+                    continue
+                what += f", after {n} restart{'s' if n != 1 else ''} (--max-restarts {opts.max_restarts})"
             if c.name == SIM_CHILD and rc == 0:
                 what = "exited before the start"
             raise RunError(_failure_report(c, what))
+        for name, (due, dead) in list(pending.items()):
+            if time.monotonic() >= due:
+                del pending[name]
+                child = sup.restart(dead)
+                sup.write_pids(plan.run_dir / "pids.json")
+                progress.message(f"amphi run: restarted {name} as pid {child.pid}; it takes t0 and the last "
+                                 f"events of its remote edges from the latched topics")
         if not started:
             states = {node: mon.state(node) for node in nodes}
             if all(s == "ready" for s in states.values()):

@@ -42,6 +42,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    help="give up if not every node reports ready within S wall seconds (default 60)")
     p.add_argument("--record", metavar="DIR",
                    help="record every topic into a rosbag2 (MCAP) bag DIR (see amphi report)")
+    p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=None,
+                   help="restart a robot process that dies during the run (default: on in realtime mode, off in "
+                        "lockstep, where it is refused)")
+    p.add_argument("--max-restarts", type=int, default=3, metavar="N",
+                   help="give up (exit 1) after N restarts of the same robot (default 3; backoff 0.5, 1, 2, 4 s)")
+    p.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
+                   help="realtime mode: sim seconds per wall second (default 1)")
+    p.add_argument("--robots-per-process", type=int, default=1, metavar="K",
+                   help="fleet mode: host K robot nodes per process, one executor each (default 1: a process per "
+                        "robot); same topics and results, far less CPU for large fleets")
+    p.add_argument("--single-process", action="store_true",
+                   help="run the sim and every robot node in one process, one executor (ROS composition): same "
+                        "topics and results; a lockstep run is then bounded by computation, not by inter-process "
+                        "wake-ups")
     add_discovery_range(p)
     p.set_defaults(func=run)
 
@@ -53,7 +67,9 @@ def run(args: argparse.Namespace) -> int:
         scenario=args.scenario, mode=args.mode, duration=args.duration, domain_id=args.domain_id, seed=args.seed,
         sets=list(args.set or []), json_file=args.json, run_dir=args.run_dir,
         allow_gamma_above_bound=args.allow_gamma_above_bound, discovery_range=args.discovery_range,
-        ready_timeout_s=args.ready_timeout, record=args.record)
+        ready_timeout_s=args.ready_timeout, record=args.record, restart=args.restart,
+        max_restarts=args.max_restarts, realtime_factor=args.realtime_factor,
+        robots_per_process=args.robots_per_process, single_process=args.single_process)
     outcome = orchestrator.run(opts)
     if outcome.hard_exit:  # our own DDS participant hung in its teardown: do not wait for it at interpreter exit
         sys.stdout.flush()

@@ -6,9 +6,11 @@ Units: positions and vectors in metres, velocities in m/s, angles in radians, ti
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import operator
+import sys
 from collections.abc import Mapping, Sequence
 from typing import Any, SupportsIndex
 
@@ -104,8 +106,8 @@ def vector3_stamped(stamp_ns: SupportsIndex, frame_id: str, v: npt.ArrayLike) ->
 
 
 def vector3_to_np(msg: Vector3Stamped | Vector3) -> npt.NDArray[np.float64]:
-    """``Vector3Stamped`` (or bare ``Vector3``) -> (3,) float64."""
-    v = msg.vector if isinstance(msg, Vector3Stamped) else msg
+    """``Vector3Stamped`` (or bare ``Vector3``, or an ``amphi_msgs_py.rawcdr`` view of either) -> (3,) float64."""
+    v = msg.vector if isinstance(msg, Vector3Stamped) else getattr(msg, "vector", msg)
     return np.array([v.x, v.y, v.z], dtype=np.float64)
 
 
@@ -201,15 +203,25 @@ _REQUIRED_FIELDS: dict[str, int] = {
 
 def _points_dtype(endian: str, offsets: Mapping[str, int], point_step: int) -> np.dtype[Any]:
     """Structured dtype of one point: the required fields at ``offsets``, ``point_step`` bytes in all."""
+    return _points_dtype_cached(endian, tuple(offsets[n] for n in _REQUIRED_FIELDS), point_step)
+
+
+@functools.lru_cache(maxsize=64)
+def _points_dtype_cached(endian: str, offsets: tuple[int, ...], point_step: int) -> np.dtype[Any]:
     names = list(_REQUIRED_FIELDS)
     return np.dtype(
         {
             "names": names,
             "formats": [endian + _POINTFIELD_DTYPE[_REQUIRED_FIELDS[n]] for n in names],
-            "offsets": [offsets[n] for n in names],
+            "offsets": list(offsets),
             "itemsize": point_step,
         }
     )
+
+
+_CLOUD_DTYPE = _points_dtype("<", {n: o for n, o, _ in CLOUD_FIELDS}, CLOUD_POINT_STEP)
+_CLOUD_LAYOUT = tuple((n, o, d, 1) for n, o, d in CLOUD_FIELDS)  # (name, offset, datatype, count) per field
+_NATIVE_LITTLE = sys.byteorder == "little"
 
 
 def points_to_cloud(
@@ -223,6 +235,26 @@ def points_to_cloud(
     ``ids`` (k,) detected robot ids (0..2**32-1); ``xyz`` (k, 3) float64 p_j - p_i [m] in ``frame_id``
     (``robot{i}/base_link``). k may be 0. Values are copied bit-exactly (NaN payloads included).
     """
+    msg = PointCloud2()
+    msg.fields = [PointField(name=n, offset=o, datatype=d, count=1) for n, o, d in CLOUD_FIELDS]
+    msg.is_bigendian = False
+    msg.point_step = CLOUD_POINT_STEP
+    return fill_cloud(msg, stamp_ns, frame_id, ids, xyz)
+
+
+def fill_cloud(
+    msg: PointCloud2,
+    stamp_ns: SupportsIndex,
+    frame_id: str,
+    ids: npt.ArrayLike,
+    xyz: npt.ArrayLike,
+) -> PointCloud2:
+    """:func:`points_to_cloud` into ``msg``, a cloud that function built (its fields are kept); returns ``msg``.
+
+    For a publisher that sends a cloud every sample: one message is reused, so a sample costs no PointField and
+    message constructors (rclpy serializes in ``publish``: the message may be filled again right after it). The sim
+    goes one step further and writes the same bytes directly (``amphi_msgs_py.rawcdr.encode_cloud``).
+    """
     ids_a = np.asarray(ids)
     xyz_a = np.asarray(xyz, dtype=np.float64)
     if ids_a.ndim != 1:
@@ -234,14 +266,12 @@ def points_to_cloud(
         raise ValueError(f"ids must be integers, got dtype {ids_a.dtype}")
     if k and (ids_a.min() < 0 or ids_a.max() > _UINT32_MAX):
         raise ValueError("ids must fit uint32")
-    arr = np.zeros(k, dtype=_points_dtype("<", {n: o for n, o, _ in CLOUD_FIELDS}, CLOUD_POINT_STEP))
+    arr = np.zeros(k, dtype=_CLOUD_DTYPE)
     arr["x"], arr["y"], arr["z"] = xyz_a[:, 0], xyz_a[:, 1], xyz_a[:, 2]
     arr["id"] = ids_a
-    msg = PointCloud2(header=_header(stamp_ns, frame_id))
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
     msg.height, msg.width = 1, k
-    msg.fields = [PointField(name=n, offset=o, datatype=d, count=1) for n, o, d in CLOUD_FIELDS]
-    msg.is_bigendian = False
-    msg.point_step = CLOUD_POINT_STEP
     msg.row_step = CLOUD_POINT_STEP * k
     msg.data = arr.tobytes()
     msg.is_dense = bool(np.isfinite(xyz_a).all())
@@ -286,6 +316,13 @@ def cloud_to_points(msg: PointCloud2) -> tuple[npt.NDArray[np.int64], npt.NDArra
 
     Reads any layout accepted by :func:`cloud_layout_error` (raises ValueError otherwise), bit-exactly.
     """
+    w = msg.width
+    if (_NATIVE_LITTLE and msg.height == 1 and not msg.is_bigendian and msg.point_step == CLOUD_POINT_STEP
+            and msg.row_step == CLOUD_POINT_STEP * w and len(msg.data) == msg.row_step
+            and tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields) == _CLOUD_LAYOUT):
+        # the layout points_to_cloud writes (every robot's cloud at every sample): two views, no dtype work
+        rows = np.frombuffer(msg.data, dtype=np.float64).reshape(w, CLOUD_POINT_STEP // 8)
+        return rows[:, 3:].view(np.uint32)[:, 0].astype(np.int64), rows[:, :3].copy()
     reason = cloud_layout_error(msg)
     if reason is not None:
         raise ValueError(f"bad PointCloud2 layout: {reason}")

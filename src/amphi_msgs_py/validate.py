@@ -6,8 +6,10 @@ Reasons are the constants below (stable snake_case strings), so callers can coun
 
 from __future__ import annotations
 
+import math
 from collections import Counter
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -38,6 +40,10 @@ DUPLICATE_ID = "duplicate_id"
 """The same robot appears twice in one sample's cloud (ambiguous measurement)."""
 BAD_LINKS = "bad_links"
 """A link-state message has the wrong number of links or a non-positive length."""
+NOT_VISIBLE = "not_visible"
+"""A detection lies outside every stereo rig's field of view and range: the robot cannot have seen it."""
+FOREIGN_PUBLISHER = "foreign_publisher"
+"""A publisher that is not part of the fleet (or not yet identified) is on the topic (amphi_ros.guard)."""
 
 REASONS: tuple[str, ...] = (
     BAD_SHAPE,
@@ -51,6 +57,8 @@ REASONS: tuple[str, ...] = (
     SELF_ID,
     DUPLICATE_ID,
     BAD_LINKS,
+    NOT_VISIBLE,
+    FOREIGN_PUBLISHER,
 )
 """Every reason a check in this module can return."""
 
@@ -60,11 +68,10 @@ def check_vector(v: npt.ArrayLike, max_norm: float) -> str | None:
     a = np.asarray(v, dtype=np.float64)
     if a.shape != (3,):
         return BAD_SHAPE
-    if not np.isfinite(a).all():
+    x, y, z = a.tolist()  # plain floats: a few numpy calls less on every command and event
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         return NONFINITE
-    with np.errstate(over="ignore"):  # a norm that overflows to inf is too large, not an error
-        norm = float(np.linalg.norm(a))
-    if norm > max_norm:
+    if math.sqrt(x * x + y * y + z * z) > max_norm:  # a square that overflows is inf: too large
         return TOO_LARGE
     return None
 
@@ -107,6 +114,8 @@ def check_points(
     xyz_a = np.asarray(xyz, dtype=np.float64)
     if ids_a.ndim != 1 or xyz_a.shape != (ids_a.shape[0], 3):
         return BAD_SHAPE
+    if ids_a.shape[0] <= SMALL_CLOUD:
+        return _check_small_points(ids_a.tolist(), xyz_a.ravel().tolist(), known_ids, max_norm, self_id)
     if not np.isfinite(xyz_a).all():
         return NONFINITE
     with np.errstate(over="ignore"):
@@ -121,6 +130,55 @@ def check_points(
     if np.unique(ids_a).size != ids_a.size:
         return DUPLICATE_ID
     return None
+
+
+SMALL_CLOUD = 16  # detections: up to this many, check_points works on Python floats (fewer numpy calls)
+
+
+def _check_small_points(ids: list[Any], flat: list[float], known_ids: Collection[int], max_norm: float,
+                        self_id: int | None) -> str | None:
+    """check_points' checks, in its order, for a few detections (``flat``: x0, y0, z0, x1, ...)."""
+    if not all(map(math.isfinite, flat)):
+        return NONFINITE
+    it = iter(flat)
+    for x, y, z in zip(it, it, it, strict=True):
+        if math.sqrt(x * x + y * y + z * z) > max_norm:  # (x² + y²) + z², as np.linalg.norm(axis=1) sums
+            return TOO_LARGE
+    if self_id is not None and self_id in ids:
+        return SELF_ID
+    known = known_ids if isinstance(known_ids, (set, frozenset)) else {int(i) for i in known_ids}
+    if not all(i in known for i in ids):
+        return UNKNOWN_ID
+    if len(set(ids)) != len(ids):
+        return DUPLICATE_ID
+    return None
+
+
+VISIBLE_ANGLE_MARGIN = 0.05  # rad beyond each half field of view: pixel noise and quantization at the image edge
+VISIBLE_RANGE_FACTOR = 2.0  # x max_range (+1 m): triangulated depth error grows with range squared
+
+
+def check_visible(xyz: npt.ArrayLike, rigs: Sequence[Any]) -> str | None:
+    """Detections (k, 3) in the body frame [m] each inside some rig's field of view and range, with margins.
+
+    ``rigs``: objects with ``yaw_offset``, ``hfov``, ``vfov`` [rad] and ``max_range`` [m] (``amphi_sim.stereo.
+    StereoRig``), optical axes horizontal. A point behind every rig, outside its image or beyond twice its range
+    is one the robot's stereo cannot have produced. Reason: not_visible. No rigs (ideal sensing): always visible.
+    """
+    a = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    if not len(rigs) or a.shape[0] == 0:
+        return None
+    seen = np.zeros(a.shape[0], dtype=bool)
+    rng = np.linalg.norm(a, axis=1)
+    for rig in rigs:
+        c, s = np.cos(rig.yaw_offset), np.sin(rig.yaw_offset)
+        fwd = c * a[:, 0] + s * a[:, 1]
+        side = -s * a[:, 0] + c * a[:, 1]
+        th = np.tan(min(rig.hfov / 2.0 + VISIBLE_ANGLE_MARGIN, 1.5))
+        tv = np.tan(min(rig.vfov / 2.0 + VISIBLE_ANGLE_MARGIN, 1.5))
+        seen |= ((fwd > 0.0) & (np.abs(side) <= fwd * th) & (np.abs(a[:, 2]) <= fwd * tv)
+                 & (rng <= VISIBLE_RANGE_FACTOR * rig.max_range + 1.0))
+    return None if bool(seen.all()) else NOT_VISIBLE
 
 
 def check_cloud(

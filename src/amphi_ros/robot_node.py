@@ -15,10 +15,13 @@ their last event value (counted as held edge samples). Rejected inputs never rea
 
 from __future__ import annotations
 
+import contextlib
+import json
 import sys
 import time
 from collections.abc import Sequence
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -30,7 +33,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray, Header
 
 from amphi_formation.scenario import CONSISTENCY_TOLERANCE, Scenario, ScenarioError, load_scenario
-from amphi_msgs_py import qos, topics
+from amphi_msgs_py import qos, rawcdr, topics
 from amphi_msgs_py.convert import (
     cloud_to_points,
     diagnostic_array,
@@ -47,6 +50,7 @@ from amphi_msgs_py.validate import (
     BAD_LAYOUT,
     BAD_LINKS,
     BAD_SHAPE,
+    FUTURE,
     STALE,
     RejectCounter,
     check_frame,
@@ -54,11 +58,14 @@ from amphi_msgs_py.validate import (
     check_points,
     check_stamp,
     check_vector,
+    check_visible,
 )
+from amphi_ros.faults import DropModel
+from amphi_ros.guard import GuardRotation, PublisherGuard, intruder_report
 from amphi_ros.params import MODES
 from amphi_ros.runtime import NODE_OPTIONS, publisher, run_node, subscription, wall_timer
 from amphi_sim.engine import make_controller
-from amphi_sim.world import command_to_body, measurements_to_world
+from amphi_sim.world import command_to_body, measurements_to_world, rigs_for
 
 NODE_NAME = "robot"
 MAX_RELATIVE_M = 1.0e4  # plausible bound on a measured relative position or an edge error, metres
@@ -87,8 +94,17 @@ class RobotNode(Node):
         scenario_file = str(self.declare_parameter("scenario_file", "").value)
         param_id = int(self.declare_parameter("robot_id", 0).value)
         param_mode = str(self.declare_parameter("mode", "lockstep").value)
-        self.declare_parameter("run_dir", "")
+        self._run_dir = str(self.declare_parameter("run_dir", "").value)
         max_age_s = float(self.declare_parameter("max_measurement_age_s", 0.5).value)
+        # reliability (docs/reliability.md): publisher admission, injected loss, event re-send after a silence
+        check_publishers = bool(self.declare_parameter("check_publishers", True).value)
+        stereo_publishers = str(self.declare_parameter("stereo_publishers", "/sim").value)
+        drop_measurements = float(self.declare_parameter("drop_measurements", 0.0).value)
+        drop_events = float(self.declare_parameter("drop_events", 0.0).value)
+        drop_seed = int(self.declare_parameter("drop_seed", 0).value)
+        resend_s = float(self.declare_parameter("event_resend_s", 0.0).value)
+        if not resend_s >= 0.0:
+            raise ScenarioError("event_resend_s", f"must be >= 0 (0 = off), got {resend_s:g}")
         if scenario is None:
             if not scenario_file:
                 raise ScenarioError("scenario_file", "parameter required (path of the scenario YAML)")
@@ -120,7 +136,7 @@ class RobotNode(Node):
         self._yaw = sc.yaws()[[self.index]]  # (1,)
         self._frame = topics.base_frame(rid)
         self._name = topics.robot_name(rid)
-        self._known_ids = tuple(sc.ids)
+        self._known_ids = frozenset(sc.ids)  # check_points' membership test, per cloud
         lookup = np.full(max(sc.ids) + 1, -1, dtype=np.int64)
         lookup[sc.ids] = np.arange(sc.n)
         self._slot_of_id = lookup
@@ -128,7 +144,12 @@ class RobotNode(Node):
         self._valid = np.zeros((1, sc.n), dtype=bool)
         es = sc.edge_set
         self._headed_local = (es.heads == self.index) & (es.sensors == self.index)
+        # a stereo robot can only report robots inside its rigs' fields of view and range
+        self._rigs = rigs_for(sc, sc.robots[self.index].type) if sc.sensing == "stereo" else ()
+        self._drops = DropModel(drop_measurements, drop_events, drop_seed, rid)
+        self._resend_samples = max(1, round(resend_s / sc.dt)) if resend_s > 0.0 else 0
 
+        self._rejects = RejectCounter()
         # Subscriptions first, in this order: a wake-up that finds several ready runs them in creation order,
         # so the start, a reshape and remote events are applied before a cloud that arrived with them.
         subscription(self, Header, topics.START, self._on_start, qos.latched_qos())
@@ -141,15 +162,31 @@ class RobotNode(Node):
             self._sensor_frame[edge] = topics.robot_name(sc.ids[es.sensors[edge]])
             self._event_k[edge] = -1
             self._remote_subs.append(subscription(self, Vector3Stamped, topic, partial(self._on_event, edge),
-                                                  qos.event_qos()))
+                                                  qos.event_qos(), decode=rawcdr.decode_vector3_stamped))
+        # per-sample topics are taken raw and read by amphi_msgs_py.rawcdr (a third of the loop's CPU otherwise)
         self._cloud_sub = subscription(self, PointCloud2, topics.stereo_topic(rid), self._on_cloud,
-                                       qos.stereo_qos(lockstep))
+                                       qos.stereo_qos(lockstep), decode=rawcdr.decode_cloud)
+        # inputs only from the roster: remote events from their sensing robot's node, clouds from the sim (or
+        # the robot's own stereo pipeline: parameter stereo_publishers, comma-separated node names)
+        self._event_guard: dict[int, PublisherGuard] = {}
+        self._cloud_guard: PublisherGuard | None = None
+        if check_publishers:
+            for (edge, sensor), sub in zip(self._sensor_frame.items(), self._remote_subs, strict=True):
+                self._event_guard[edge] = PublisherGuard(self, sub, [f"/{sensor}/{NODE_NAME}"], self._rejects,
+                                                         partial(self._accept_event, edge), hold=10)
+            names = [n.strip() for n in stereo_publishers.split(",") if n.strip()]
+            if names:
+                self._cloud_guard = PublisherGuard(self, self._cloud_sub, names, self._rejects, self._accept_cloud)
+        self._pub_guards = [*self._event_guard.values(), *([self._cloud_guard] if self._cloud_guard else [])]
+        self._guard_rotation = GuardRotation(self._pub_guards)
         self._event_out: dict[int, tuple[Publisher, Vector3Stamped]] = {}
         for edge in self.controller.sensed.tolist():
             topic = topics.event_topic(sc.ids[es.heads[edge]], sc.ids[es.tails[edge]])
             msg = Vector3Stamped()
             msg.header.frame_id = self._name
             self._event_out[edge] = (publisher(self, Vector3Stamped, topic, qos.event_qos()), msg)
+        self._remote_sensed = [edge for edge in self._event_out if es.heads[edge] != self.index]
+        self._last_pub_k = dict.fromkeys(self._remote_sensed, -1)  # sample of each edge's newest publish
         self._cmd_pub = publisher(self, TwistStamped, topics.cmd_vel_topic(rid), qos.cmd_qos())
         self._cmd_msg = TwistStamped()
         self._cmd_msg.header.frame_id = self._frame
@@ -162,14 +199,23 @@ class RobotNode(Node):
         self._last_rx: float | None = None  # monotonic time of the newest accepted measurement
         self._remote_pending = False
         self._deferred: list[tuple[int, int, np.ndarray]] = []  # (sample, edge, Δe) of remote events held back
-        self._rejects = RejectCounter()
         self._events_sent = 0
         self._updates = 0
         self._held_samples = 0
         self._held_edge_samples = 0
         self._late_remote = 0
         self._reshapes = 0
+        self._first_k = -1  # the first sample this process ran (> 0 after a restart)
+        self._dropped_measurements = 0
+        self._dropped_events = 0
+        self._resent = 0
+        self._duplicate_events = 0
+        self._recovered = 0
         self._ticks = 0
+        # cost of the loop (docs/ros_protocol.md "Diagnostics"): CPU ns of this thread per phase, summed over the
+        # computed samples (thread time: a phase preempted by another process is not charged for it)
+        self._phase_ns = [0, 0, 0]  # receive (decode + checks), math (controller + frames), publish
+        self._phase_samples = 0
         self._unmatched: list[str] = []
         wall_timer(self, STATUS_PERIOD_S, self._on_status_timer)
 
@@ -187,7 +233,7 @@ class RobotNode(Node):
         self._publish_status()
         early, self._early_cloud = self._early_cloud, None
         if early is not None:
-            self._on_cloud(early)
+            self._accept_cloud(early)
 
     def _on_links(self, msg: Float64MultiArray) -> None:
         try:
@@ -203,18 +249,33 @@ class RobotNode(Node):
             self._reshapes += 1
 
     def _on_event(self, edge: int, msg: Vector3Stamped) -> None:
+        guard = self._event_guard.get(edge)
+        if guard is None or guard.admit(msg):
+            self._accept_event(edge, msg)
+
+    def _accept_event(self, edge: int, msg: Vector3Stamped) -> None:
         value = vector3_to_np(msg)
         reason = check_frame(msg.header.frame_id, self._sensor_frame[edge]) or check_vector(value, MAX_RELATIVE_M)
         k = -1
         if reason is None and self._t0_ns is not None:  # before the start: a restarted head takes the last value
             stamp_ns = stamp_to_ns(msg.header.stamp)
             k = sample_index(stamp_ns, self._t0_ns, self._dt)
-            if k <= self._event_k[edge]:
-                reason = STALE  # older than (or the same as) the event already applied
+            if k == self._event_k[edge]:
+                self._duplicate_events += 1  # the value already applied, again (a re-send after a silence)
+                return
+            if k < self._event_k[edge]:
+                reason = STALE  # older than the event already applied
+            elif self._last_k < 0:  # no sample run yet (a restarted head, before /clock): only the run's end bounds it
+                reason = FUTURE if k >= self._samples else None
             else:
                 reason = check_stamp(stamp_ns, self._reference_ns(), None, EVENT_FUTURE_SAMPLES * self._dt_ns)
         if not self._rejects.ok(reason):
             return
+        if self._drops.events and self._drops.drop_event(edge, k):
+            self._dropped_events += 1  # injected loss: as if it never arrived
+            return
+        if k < 0 or k < self._first_k:
+            self._recovered += 1  # older than this process's first sample: a latched last value ((re)started late)
         if k >= 0:
             self._event_k[edge] = k
             if k > self._last_k:  # the sensor is ahead: hold it until this robot runs sample k + 1
@@ -228,29 +289,40 @@ class RobotNode(Node):
     def _release_deferred(self, k: int) -> None:
         """Hand the controller the remote events of samples before k, in arrival order (they apply at k)."""
         keep = []
+        restarted = k == self._first_k and k > 0  # a (re)started process's first sample: latched last values
         for item in self._deferred:
             if item[0] < k:
                 self.controller.receive_event(item[1], item[2])
                 self._remote_pending = True
+                self._recovered += restarted
             else:
                 keep.append(item)
         self._deferred = keep
 
     def _on_cloud(self, msg: PointCloud2) -> None:
+        guard = self._cloud_guard
+        if guard is None or guard.admit(msg):
+            self._accept_cloud(msg)
+
+    def _accept_cloud(self, msg: PointCloud2) -> None:
+        t_rx = time.thread_time_ns()
         t0_ns = self._t0_ns
         if t0_ns is None:
             self._early_cloud = msg  # keep the newest; it runs when the start arrives
             return
         stamp_ns = stamp_to_ns(msg.header.stamp)
         k = sample_index(stamp_ns, t0_ns, self._dt)
-        if k <= self._last_k or k < 0:
-            reason: str | None = STALE  # late, duplicate, or before t0
-        elif self._lockstep:
-            reason = None  # the sample stamps are the clock
-        else:
-            reason = check_stamp(stamp_ns, self._now_ns(), self._max_age_ns, self._dt_ns)
-        # check_cloud's checks, decoding the cloud once: frame, layout, then the detections.
-        reason = reason or check_frame(msg.header.frame_id, self._frame)
+        # check_cloud's checks, decoding the cloud once: frame, stamp, layout, then the detections.
+        reason = check_frame(msg.header.frame_id, self._frame)
+        if reason is None:
+            if k <= self._last_k or k < 0:
+                reason = STALE  # late, duplicate, or before t0
+            elif self._lockstep:
+                # the sample stamps are the clock; the sim sends sample k + 1 only after this robot's command for
+                # k, so a cloud further ahead (or past the end) is not the sim's
+                reason = FUTURE if k >= self._samples or (self._last_k >= 0 and k > self._last_k + 1) else None
+            else:
+                reason = check_stamp(stamp_ns, self._now_ns(), self._max_age_ns, self._dt_ns)
         if reason is None:
             try:
                 ids, xyz = cloud_to_points(msg)
@@ -258,13 +330,21 @@ class RobotNode(Node):
                 reason = BAD_LAYOUT
             else:
                 reason = check_points(ids, xyz, self._known_ids, MAX_RELATIVE_M, self.robot_id)
+                if reason is None and self._rigs:
+                    reason = check_visible(xyz, self._rigs)
         if not self._rejects.ok(reason):
+            return
+        if self._first_k < 0:
+            self._first_k = k
+        if self._drops.measurements and self._drops.drop_measurement(k):
+            self._drop_cloud(msg, k)
             return
         self._held_samples += k - self._last_k - 1
         self._last_k = k
         self._last_rx = time.monotonic()
         if self._deferred:
             self._release_deferred(k)
+        t_math = time.thread_time_ns()
         rel, valid = self._rel, self._valid
         rel.fill(np.nan)
         valid.fill(False)
@@ -272,30 +352,78 @@ class RobotNode(Node):
         rel[0, slots] = xyz
         valid[0, slots] = True
         out = self.controller.step(k, measurements_to_world(rel, self._yaw), valid)
-        self._publish_outputs(msg, out.fired, out.fired_values, command_to_body(out.u, self._yaw)[0])
+        cmd = command_to_body(out.u, self._yaw)[0]
+        t_pub = time.thread_time_ns()
+        self._publish_outputs(msg, out.fired, out.fired_values, cmd)
+        phase = self._phase_ns
+        phase[0] += t_math - t_rx
+        phase[1] += t_pub - t_math
+        phase[2] += time.thread_time_ns() - t_pub
+        self._phase_samples += 1
         self._held_edge_samples += len(out.missing)
         if self._remote_pending or self._headed_local[out.fired].any():
             self._updates += 1
         self._remote_pending = False
         if k == self._samples - 1:
-            self._state = DONE
-            self._publish_status()  # the sim waits for this to know every event has been counted
+            self._finish()
+
+    def _finish(self) -> None:
+        self._state = DONE
+        self._publish_status()  # the sim waits for this to know every event has been counted
+        if self._run_dir:  # the final counters, for scripts and tests without a ROS observer
+            path = Path(self._run_dir) / f"{self._name}.status.json"
+            with contextlib.suppress(OSError):
+                path.write_text(json.dumps(self.status_values(), indent=1))
+
+    def _drop_cloud(self, msg: PointCloud2, k: int) -> None:
+        """Injected loss of the cloud of sample k: nothing is measured or sent. In lockstep the sim still needs a
+        command for k: the held one (zero-order hold, as the thrusters would) is sent; in realtime the sim holds."""
+        self._dropped_measurements += 1
+        if not self._lockstep:
+            return
+        self._held_samples += k - self._last_k
+        self._last_k = k
+        self._cmd_msg.header.stamp = msg.header.stamp
+        self._cmd_pub.publish(self._cmd_msg)
+        if k == self._samples - 1:
+            self._finish()
 
     # ---- outputs --------------------------------------------------------------------------------------------
     def _publish_outputs(self, cloud: PointCloud2, fired: np.ndarray, values: np.ndarray, cmd: np.ndarray) -> None:
+        # The messages are kept up to date (a held command or an event re-send publishes them again), but what is
+        # sent is the same message serialized by amphi_msgs_py.rawcdr, without rclpy's conversion.
         stamp = cloud.header.stamp
         for edge, value in zip(fired.tolist(), values.tolist(), strict=True):
             pub, ev = self._event_out[edge]
             ev.header.stamp = stamp
             v = ev.vector
             v.x, v.y, v.z = value
-            pub.publish(ev)
+            pub.publish(rawcdr.encode_vector3_stamped(stamp, self._name, value))
         self._events_sent += len(fired)
+        if self._resend_samples:
+            self._resend(fired)
         c = self._cmd_msg
         c.header.stamp = stamp
         lin = c.twist.linear
-        lin.x, lin.y, lin.z = cmd.tolist()
-        self._cmd_pub.publish(c)
+        xyz = cmd.tolist()
+        lin.x, lin.y, lin.z = xyz
+        self._cmd_pub.publish(rawcdr.encode_twist_stamped(stamp, self._frame, xyz))
+
+    def _resend(self, fired: np.ndarray) -> None:
+        """Re-publish the last event of every edge headed by another robot that has been silent for
+        ``event_resend_s``: a head that lost it (reliable QoS gives up only on a dead link, or injected loss)
+        gets it back; one that has it counts a duplicate. Same stamp and value: the sim counts it once."""
+        k = self._last_k
+        last = self._last_pub_k
+        for edge in fired.tolist():
+            if edge in last:
+                last[edge] = k
+        for edge, k_pub in last.items():
+            if k_pub >= 0 and k - k_pub >= self._resend_samples:
+                pub, ev = self._event_out[edge]
+                pub.publish(ev)
+                last[edge] = k
+                self._resent += 1
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -312,7 +440,9 @@ class RobotNode(Node):
         A topic that never matches although its peer runs has an incompatible QoS or type.
         """
         missing = [self._cmd_pub.topic_name] if self._cmd_pub.get_subscription_count() < 1 else []
-        return missing + [s.topic_name for s in (self._cloud_sub, *self._remote_subs) if s.get_publisher_count() < 1]
+        missing += [s.topic_name for s in (self._cloud_sub, *self._remote_subs) if s.get_publisher_count() < 1]
+        # a topic with a publisher not yet identified (or not of the fleet) would reject the run's messages
+        return missing + [f"{g.topic}(foreign:{','.join(g.foreign)})" for g in self._pub_guards if not g.refresh()]
 
     @property
     def state(self) -> str:
@@ -324,8 +454,10 @@ class RobotNode(Node):
             self._unmatched = self.unmatched()
             self._state = WAITING if self._unmatched else READY
             self._publish_status()
-        elif self._ticks % STATUS_EVERY == 0:
-            self._publish_status()
+        else:
+            self._guard_rotation.tick()  # catches a publisher that replaced an expected one (same matched count)
+            if self._ticks % STATUS_EVERY == 0:
+                self._publish_status()
 
     def status_values(self) -> dict[str, object]:
         """The diagnostics key/values (also handy in tests)."""
@@ -335,10 +467,19 @@ class RobotNode(Node):
             "samples": self._samples, "events_sent": self._events_sent, "updates": self._updates,
             "held_samples": self._held_samples, "held_edge_samples": self._held_edge_samples,
             "late_remote_events": self._late_remote, "reshapes": self._reshapes, "measurement_age_s": age,
-            "rejected": self._rejects.total,
+            "rejected": self._rejects.total, "first_sample": self._first_k,
+            "dropped_measurements": self._dropped_measurements, "dropped_events": self._dropped_events,
+            "resent_events": self._resent, "duplicate_events": self._duplicate_events,
+            "recovered_events": self._recovered,
         }
+        if self._phase_samples:  # mean CPU microseconds per computed sample
+            for key, ns in zip(("receive_us", "math_us", "publish_us"), self._phase_ns, strict=True):
+                values[key] = f"{ns / self._phase_samples / 1e3:.1f}"
         if self._state == WAITING:
             values["unmatched"] = " ".join(self._unmatched)
+        intruders = intruder_report(self._pub_guards)
+        if intruders:
+            values["intruders"] = intruders
         for reason, count in self._rejects.as_dict().items():
             values[f"rejected.{reason}"] = count
         return values

@@ -18,6 +18,7 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
 from amphi_formation.scenario import ScenarioError
+from amphi_ros.executor import make_executor, profile_path, profiled
 
 STEADY = ClockType.STEADY_TIME
 # rclpy's executor rebuilds its wait set in Python from every entity of the node at every wake-up, so the nodes
@@ -42,9 +43,16 @@ def publisher(node: Node, msg_type: type, topic: str, profile: QoSProfile) -> Pu
 
 
 def subscription(node: Node, msg_type: type, topic: str, callback: Callable[[Any], None],
-                 profile: QoSProfile) -> Subscription:
-    """``node.create_subscription`` without the default QoS-event handlers."""
-    return node.create_subscription(msg_type, topic, callback, profile, event_callbacks=QUIET_SUB)
+                 profile: QoSProfile, decode: Callable[[bytes], Any] | None = None) -> Subscription:
+    """``node.create_subscription`` without the default QoS-event handlers.
+
+    ``decode``: take the messages raw and hand ``callback`` ``decode(bytes)`` instead of rclpy's conversion (the
+    per-sample topics, with the decoders of ``amphi_msgs_py.rawcdr``).
+    """
+    if decode is None:
+        return node.create_subscription(msg_type, topic, callback, profile, event_callbacks=QUIET_SUB)
+    return node.create_subscription(msg_type, topic, lambda raw: callback(decode(raw)), profile,
+                                    event_callbacks=QUIET_SUB, raw=True)
 
 
 def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Timer:
@@ -60,18 +68,17 @@ def run_node(make: Callable[[], Node], argv: Sequence[str] | None) -> int:
     """
     rclpy.init(args=list(argv) if argv is not None else sys.argv)
     node: Node | None = None
-    executor = SingleThreadedExecutor()
+    executor: Any = None
     try:
         try:
             node = make()
         except (ScenarioError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        executor.add_node(node)
+        executor = make_executor([node])  # AMPHI_EXECUTOR, default the lean wait-set loop
         runnable: RunnableNode = node  # type: ignore[assignment]
-        while not runnable.finished:
-            executor.spin_once()  # no timeout: a timeout would allocate an rcl timer per call
-        return runnable.exit_code
+        return profiled(lambda: spin_until_finished(executor, [runnable]),
+                        profile_path(node.get_fully_qualified_name()))
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     except Exception:
@@ -79,7 +86,21 @@ def run_node(make: Callable[[], Node], argv: Sequence[str] | None) -> int:
             return 0
         raise
     finally:
-        executor.shutdown(timeout_sec=0.0)
+        if executor is not None:
+            executor.shutdown(timeout_sec=0.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def spin_until_finished(executor: Any, nodes: Sequence[RunnableNode]) -> int:
+    """Spin until every node has finished; the first non-zero exit status of them (else 0)."""
+    # SingleThreadedExecutor: no timeout (one would allocate an rcl timer per call); EventsExecutor (rclpy 7.1.6)
+    # never returns from spin_once() without one.
+    timeout = None if isinstance(executor, SingleThreadedExecutor) else 1.0
+    context = executor.context if hasattr(executor, "context") else None
+    while not all(n.finished for n in nodes):
+        executor.spin_once(timeout)
+        if not rclpy.ok(context=context):  # EventsExecutor returns instead of raising after SIGINT/SIGTERM
+            raise ExternalShutdownException()
+    return next((n.exit_code for n in nodes if n.exit_code), 0)

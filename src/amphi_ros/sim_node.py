@@ -29,14 +29,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 from amphi_formation.linkage import Link, solve_linkage
 from amphi_formation.metrics import TargetChange
 from amphi_formation.scenario import Scenario, ScenarioError, load_scenario
-from amphi_msgs_py import qos, topics
+from amphi_msgs_py import qos, rawcdr, topics
 from amphi_msgs_py.convert import (
     clock_msg,
     diagnostic_array,
     diagnostic_status,
     links_msg,
     ns_to_stamp,
-    points_to_cloud,
     pose_stamped,
     sample_index,
     sample_time_ns,
@@ -46,7 +45,15 @@ from amphi_msgs_py.convert import (
     twist_linear_to_np,
     vector3_to_np,
 )
-from amphi_msgs_py.validate import BAD_FRAME, FUTURE, STALE, RejectCounter, check_frame, check_vector
+from amphi_msgs_py.validate import (
+    BAD_FRAME,
+    FUTURE,
+    STALE,
+    RejectCounter,
+    check_frame,
+    check_vector,
+)
+from amphi_ros.guard import GuardRotation, PublisherGuard, intruder_report
 from amphi_ros.params import MODES
 from amphi_ros.runtime import NODE_OPTIONS, publisher, run_node, subscription, wall_timer
 from amphi_sim.engine import schedule_sample, summarize_run
@@ -97,6 +104,7 @@ class SimNode(Node):
         self._lockstep_timeout = float(self.declare_parameter("lockstep_timeout_s", 30.0).value)
         self._finish_timeout = float(self.declare_parameter("finish_timeout_s", 5.0).value)
         marker_rate = float(self.declare_parameter("marker_rate_hz", 5.0).value)
+        check_publishers = bool(self.declare_parameter("check_publishers", True).value)
         if scenario is None:
             if not scenario_file:
                 raise ScenarioError("scenario_file", "parameter required (path of the scenario YAML)")
@@ -146,19 +154,34 @@ class SimNode(Node):
         self._hw_slot = {topics.robot_name(sc.ids[i]): b for b, i in enumerate(self._controlled)}
         self._robot_state = [""] * B
         self._robot_events = np.full(B, -1, dtype=np.int64)
+        self._robot_first = np.zeros(B, dtype=np.int64)  # first sample each robot process ran (> 0: restarted)
+        self._sensed_by_slot = [np.flatnonzero(np.array(self._edge_sensor_slot, dtype=np.int64) == b)
+                                for b in range(B)]
         self._marker_every = max(1, round(1.0 / (marker_rate * sc.dt))) if marker_rate > 0 else 0
         self._rejects = RejectCounter()
 
         # ---- subscriptions (event topics before cmd_vel: an event and the command that follows it, ready in
-        # the same wake-up, are taken in that order) ----
+        # the same wake-up, are taken in that order; both per-sample topics are read by amphi_msgs_py.rawcdr) ----
         self._event_subs = [
             subscription(self, Vector3Stamped, topics.event_topic(sc.ids[h], sc.ids[t]),
-                         partial(self._on_event, edge), qos.event_qos())
+                         partial(self._on_event, edge), qos.event_qos(), decode=rawcdr.decode_vector3_stamped)
             for edge, (h, t) in enumerate(self._edge_ends)]
         self._cmd_subs = [
             subscription(self, TwistStamped, topics.cmd_vel_topic(sc.ids[i]), partial(self._on_cmd, b),
-                         qos.cmd_qos())
+                         qos.cmd_qos(), decode=rawcdr.decode_twist_stamped)
             for b, i in enumerate(self._controlled)]
+        # inputs only from the roster: cmd_vel from its robot's node, an event from its sensing robot's node
+        robot_node = [f"/{topics.robot_name(sc.ids[i])}/robot" for i in self._controlled]
+        self._cmd_guards: list[PublisherGuard] = []
+        self._event_guards: list[PublisherGuard] = []
+        if check_publishers:
+            self._cmd_guards = [PublisherGuard(self, sub, [robot_node[b]], self._rejects, partial(self._accept_cmd, b))
+                                for b, sub in enumerate(self._cmd_subs)]
+            self._event_guards = [PublisherGuard(self, sub, [f"/{self._edge_sensor_name[edge]}/robot"], self._rejects,
+                                                 partial(self._accept_event, edge), hold=10)
+                                  for edge, sub in enumerate(self._event_subs)]
+        self._pub_guards = [*self._cmd_guards, *self._event_guards]
+        self._guard_rotation = GuardRotation(self._pub_guards)
         subscription(self, Header, topics.START, self._on_start, qos.latched_qos())
         subscription(self, DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, qos.diagnostics_qos())
         # ---- publishers ----
@@ -190,6 +213,7 @@ class SimNode(Node):
         topic, and a status on /diagnostics from every controlled robot (for the final event count check)."""
         missing = [p.topic_name for p in self._cloud_pubs if p.get_subscription_count() < 1]
         missing += [s.topic_name for s in (*self._cmd_subs, *self._event_subs) if s.get_publisher_count() < 1]
+        missing += [f"{g.topic}(foreign:{','.join(g.foreign)})" for g in self._pub_guards if not g.refresh()]
         return missing + [f"{topics.DIAGNOSTICS}:{hw}" for hw, b in self._hw_slot.items() if not self._robot_state[b]]
 
     def _on_start(self, msg: Header) -> None:
@@ -242,7 +266,7 @@ class SimNode(Node):
         ids = self._ids
         for b, pub in enumerate(self._cloud_pubs):
             seen = valid[b]
-            pub.publish(points_to_cloud(stamp_ns, self._frames[b], ids[seen], rel[b, seen]))
+            pub.publish(rawcdr.encode_cloud(stamp_ns, self._frames[b], ids[seen], rel[b, seen]))  # = points_to_cloud
         p = self._p
         for j, pub in enumerate(self._pose_pubs):
             if pub.get_subscription_count():
@@ -263,6 +287,10 @@ class SimNode(Node):
             self._end_stepping()
 
     def _on_cmd(self, b: int, msg: TwistStamped) -> None:
+        if not self._cmd_guards or self._cmd_guards[b].admit(msg):
+            self._accept_cmd(b, msg)
+
+    def _accept_cmd(self, b: int, msg: TwistStamped) -> None:
         lin = twist_linear_to_np(msg)
         reason = check_frame(msg.header.frame_id, self._frames[b]) or check_vector(lin, self._max_speed)
         if reason is None and self._state != RUNNING:
@@ -313,6 +341,10 @@ class SimNode(Node):
 
     # ---- events and robot reports ---------------------------------------------------------------------------
     def _on_event(self, edge: int, msg: Vector3Stamped) -> None:
+        if not self._event_guards or self._event_guards[edge].admit(msg):
+            self._accept_event(edge, msg)
+
+    def _accept_event(self, edge: int, msg: Vector3Stamped) -> None:
         reason = (check_frame(msg.header.frame_id, self._edge_sensor_name[edge])
                   or check_vector(vector3_to_np(msg), MAX_RELATIVE_M))
         k = -1
@@ -339,13 +371,20 @@ class SimNode(Node):
                     self._robot_state[b] = kv.value
                 elif kv.key == "events_sent":
                     self._robot_events[b] = int(kv.value) if kv.value.lstrip("-").isdigit() else -1
+                elif kv.key == "first_sample":
+                    self._robot_first[b] = int(kv.value) if kv.value.isdigit() else 0
         if self._state == FINISHING:
             self._try_finish()
         elif self._state in (WAITING, READY):
             self._maybe_begin()
 
     def _events_complete(self) -> bool:
-        return all(s == "done" for s in self._robot_state) and bool(np.all(self._robot_events == self._received))
+        if not all(s == "done" for s in self._robot_state):
+            return False
+        # a restarted robot counts its events from its first sample on
+        expected = [int(self._received[b]) if first <= 0 else int(self.events[first:, self._sensed_by_slot[b]].sum())
+                    for b, first in enumerate(self._robot_first.tolist())]
+        return bool(np.all(self._robot_events == np.array(expected, dtype=np.int64)))
 
     def _try_finish(self) -> None:
         complete = self._events_complete()
@@ -372,6 +411,13 @@ class SimNode(Node):
             "events_complete": events_complete,
             "rejected_inputs": self._rejects.as_dict(),
         })
+        intruders = intruder_report(self._pub_guards)
+        if intruders:
+            summary.extra["intruders"] = intruders.split()
+        restarted = {str(sc.ids[self._controlled[b]]): int(f)
+                     for b, f in enumerate(self._robot_first.tolist()) if f > 0}
+        if restarted:
+            summary.extra["restarted_at_sample"] = restarted
         if not self._lockstep:
             summary.extra["held_commands"] = dict(zip(ids, self._held.tolist(), strict=True))
             summary.extra["late_commands"] = dict(zip(ids, self._late.tolist(), strict=True))
@@ -422,6 +468,7 @@ class SimNode(Node):
             self._maybe_begin()
             self._publish_status()
         elif self._state == RUNNING:
+            self._guard_rotation.tick()  # catches a publisher that replaced an expected one (same matched count)
             if self._ticks % STATUS_EVERY == 0:
                 self._publish_status()
             stalled = time.monotonic() - self._last_progress
@@ -450,6 +497,9 @@ class SimNode(Node):
             values["unmatched"] = " ".join(self._unmatched)
         for reason, count in self._rejects.as_dict().items():
             values[f"rejected.{reason}"] = count
+        intruders = intruder_report(self._pub_guards)
+        if intruders:
+            values["intruders"] = intruders
         return values
 
     def _publish_status(self) -> None:

@@ -1,0 +1,269 @@
+"""The executors the amphi nodes spin with, and the per-process profiling hook.
+
+``LeanExecutor`` is a minimal wait-set loop: per wake-up it takes, node by node (in the order they were added),
+one message from every ready subscription in creation order after running every ready timer — the order rclpy's
+``SingleThreadedExecutor`` uses — but without what that executor does in Python at every wake-up (re-collecting
+every entity through callback-group checks and an ``ExitStack``, building a new wait set, wrapping each callback
+in a task and a coroutine). Measured here (scripts/bench/bench_lockstep.py): about a quarter of the CPU time of a
+lockstep robot node at 100 Hz. It serves subscriptions, timers, guard conditions, services (rclpy's
+``~/get_type_description``) and waitables (the QoS event handlers of rclpy's ``/parameter_events`` publisher); a
+node with clients is spun by ``SingleThreadedExecutor`` instead. Callbacks must not be coroutines.
+
+The executor is chosen with ``AMPHI_EXECUTOR`` (``lean``, the default; ``single``: rclpy's SingleThreadedExecutor;
+``events``: rclpy.experimental.EventsExecutor). ``AMPHI_PROFILE_DIR`` makes every node process run under cProfile
+and write ``<dir>/<node>.prof`` at exit (``/robot1/robot`` -> ``robot1_robot.prof``).
+"""
+
+from __future__ import annotations
+
+import cProfile
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from rclpy.context import Context
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.subscription import Subscription
+from rclpy.utilities import get_default_context
+from rclpy.waitable import NumberOfEntities
+
+EXECUTOR_ENV = "AMPHI_EXECUTOR"
+PROFILE_ENV = "AMPHI_PROFILE_DIR"
+EXECUTORS = ("lean", "single", "events")
+DEFAULT_EXECUTOR = "lean"
+
+
+class LeanExecutor:
+    """A single-threaded wait-set loop over subscriptions, timers, guard conditions, services and waitables (see the
+    module docstring).
+
+    ``spin_once(timeout_sec)`` waits once (``None``: until something is ready) and runs what was ready; it raises
+    ``ExternalShutdownException`` once the context is shut down (SIGINT/SIGTERM), as rclpy's executors do. The
+    entities' handles are collected again only after a node created or destroyed one (rclpy then calls ``wake``).
+    """
+
+    def __init__(self, *, context: Context | None = None) -> None:
+        self._context = context or get_default_context()
+        self._nodes: list[Node] = []
+        self._guard = GuardCondition(None, None, context=self._context)  # wake(): entities added or removed
+        self._sigint_gc = SignalHandlerGuardCondition(self._context)
+        self._wait_set: Any = None
+        self._dirty = True
+        self._subs: list[tuple[Any, Any, int]] = []  # (entity, handle, pointer), node by node in creation order
+        self._timers: list[tuple[Any, Any, int]] = []
+        self._guards: list[tuple[Any, Any, int]] = []
+        self._services: list[tuple[Any, Any, int]] = []
+        self._waitables: list[Any] = []
+
+    @staticmethod
+    def supports(node: Node) -> bool:
+        """Whether this executor can serve ``node`` (it has no clients)."""
+        return not list(node.clients)
+
+    def add_node(self, node: Node) -> bool:
+        if node in self._nodes:
+            return False
+        if not self.supports(node):
+            raise ValueError(f"LeanExecutor: {node.get_fully_qualified_name()} has clients")
+        self._nodes.append(node)
+        node.executor = self  # type: ignore[assignment]  # the node wakes us when it creates or destroys entities
+        self.wake()
+        return True
+
+    def remove_node(self, node: Node) -> None:
+        if node in self._nodes:
+            self._nodes.remove(node)
+            node.executor = None  # type: ignore[assignment]
+            self.wake()
+
+    def get_nodes(self) -> list[Node]:
+        return list(self._nodes)
+
+    def wake(self) -> None:
+        self._dirty = True
+        if self._guard is not None:
+            self._guard.trigger()
+
+    @property
+    def context(self) -> Context:
+        return self._context
+
+    def _collect(self) -> None:
+        """Handles and pointers of every entity, and a wait set that fits them."""
+        def handles(entities: Any) -> list[tuple[Any, Any, int]]:
+            out = []
+            for e in entities:
+                try:
+                    out.append((e, e.handle, e.handle.pointer))
+                except InvalidHandle:
+                    continue
+            return out
+
+        self._dirty = False
+        nodes = self._nodes
+        self._subs = handles(e for n in nodes for e in n._subscriptions)
+        self._timers = handles(e for n in nodes for e in n._timers)
+        self._guards = handles(e for n in nodes for e in n._guards)
+        self._services = handles(e for n in nodes for e in n._services)
+        self._waitables = [w for n in nodes for w in n.waitables]
+        extra = NumberOfEntities()
+        for w in self._waitables:
+            extra += w.get_num_entities()
+        self._wait_set = _rclpy.WaitSet(
+            len(self._subs) + extra.num_subscriptions, len(self._guards) + 2 + extra.num_guard_conditions,
+            len(self._timers) + extra.num_timers, extra.num_clients, len(self._services) + extra.num_services,
+            extra.num_events, self._context.handle)
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        if self._dirty:
+            self._collect()
+        ctx = self._context
+        ws = self._wait_set
+        subs, timers, guards, services, waitables = (self._subs, self._timers, self._guards, self._services,
+                                                     self._waitables)
+        ws.clear_entities()
+        # An entity destroyed since the last collection (or by an earlier callback of this wake-up) raises
+        # InvalidHandle: it is skipped (its destruction woke us, the next spin collects again).
+        try:
+            for _, h, _ in subs:
+                ws.add_subscription(h)
+            for _, h, _ in timers:
+                ws.add_timer(h)
+            for _, h, _ in guards:
+                ws.add_guard_condition(h)
+            for _, h, _ in services:
+                ws.add_service(h)
+            for w in waitables:
+                w.add_to_wait_set(ws)
+        except InvalidHandle:
+            self._dirty = True
+            return
+        ws.add_guard_condition(self._guard.handle)
+        ws.add_guard_condition(self._sigint_gc.handle)
+        ws.wait(-1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9))
+        if not ctx.ok():
+            raise ExternalShutdownException()
+        if timers:
+            ready = ws.get_ready_entities("timer")
+            if ready:
+                for t, h, ptr in timers:
+                    if ptr in ready:
+                        try:
+                            if not h.is_timer_ready():
+                                continue
+                            h.call_timer()
+                        except InvalidHandle:
+                            continue
+                        t.callback()
+        ready = ws.get_ready_entities("subscription")
+        if ready:
+            if len(ready) > 8:
+                ready = set(ready)
+            message_only = Subscription.CallbackType.MessageOnly
+            for s, h, ptr in subs:
+                if ptr in ready:
+                    try:
+                        taken = h.take_message(s.msg_type, s.raw)
+                    except InvalidHandle:
+                        continue
+                    if taken is not None:
+                        if s._callback_type is message_only:
+                            s.callback(taken[0])
+                        else:
+                            s.callback(*taken)
+        if guards:
+            ready = ws.get_ready_entities("guard_condition")
+            for g, _, ptr in guards:
+                if ptr in ready and g.callback is not None:
+                    g.callback()
+        if services:
+            ready = ws.get_ready_entities("service")
+            for srv, h, ptr in services:
+                if ptr in ready:
+                    try:
+                        request, header = h.service_take_request(srv.srv_type.Request)
+                    except (InvalidHandle, TypeError):
+                        continue
+                    if header is not None:
+                        srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+        for w in waitables:
+            if w.is_ready(ws):
+                _run_coroutine(w.execute(w.take_data()))
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        for node in list(self._nodes):
+            self.remove_node(node)
+        if self._sigint_gc is not None:
+            self._sigint_gc.destroy()
+            self._sigint_gc = None  # type: ignore[assignment]
+        if self._guard is not None:
+            self._guard.destroy()
+            self._guard = None  # type: ignore[assignment]
+        self._wait_set = None
+        return True
+
+
+def _run_coroutine(coro: Any) -> None:
+    """Run a coroutine that does not wait on anything (a waitable's ``execute``) to its end."""
+    try:
+        coro.send(None)
+    except StopIteration:
+        return
+    coro.close()
+    raise RuntimeError("LeanExecutor: a waitable's execute() awaited something")
+
+
+def executor_name(env: dict[str, str] | None = None) -> str:
+    """``AMPHI_EXECUTOR`` (validated), default ``lean``."""
+    name = (env if env is not None else os.environ).get(EXECUTOR_ENV, "") or DEFAULT_EXECUTOR
+    if name not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}: expected one of {', '.join(EXECUTORS)}, got {name!r}")
+    return name
+
+
+def make_executor(nodes: Sequence[Node], name: str | None = None, context: Context | None = None) -> Any:
+    """An executor of the kind ``name`` (default: ``AMPHI_EXECUTOR``) with ``nodes`` added.
+
+    ``lean`` falls back to ``SingleThreadedExecutor`` when some node has entities it does not serve.
+    """
+    name = name or executor_name()
+    if name == "lean" and not all(LeanExecutor.supports(n) for n in nodes):
+        name = "single"
+    executor: Any
+    if name == "lean":
+        executor = LeanExecutor(context=context)
+    elif name == "events":
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor(context=context)
+    else:
+        executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    return executor
+
+
+def profile_path(node_fqn: str, env: dict[str, str] | None = None) -> Path | None:
+    """Where ``AMPHI_PROFILE_DIR`` wants the cProfile of this node process, or None."""
+    directory = (env if env is not None else os.environ).get(PROFILE_ENV)
+    if not directory:
+        return None
+    return Path(directory) / (node_fqn.strip("/").replace("/", "_") + ".prof")
+
+
+def profiled(fn: Callable[[], int], path: Path | None) -> int:
+    """``fn()``, under cProfile if ``path`` is given (the profile is written there even if ``fn`` raises)."""
+    if path is None:
+        return fn()
+    prof = cProfile.Profile()
+    try:
+        return prof.runcall(fn)
+    finally:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        prof.dump_stats(str(path))

@@ -1,0 +1,128 @@
+"""Fault 6 (multi-host): the sim and each robot node on its own "computer" — a network namespace of its own, joined
+to the others by a veth link into a bridge namespace — running paper_fig8 end to end in lockstep, equal to the
+batch engine.
+
+The namespaces are created here (``ip netns add``, as root) and deleted in ``finally``; they have no link to the
+host's namespace, so traffic can only flow between them. Discovery is configured explicitly: no multicast
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and the other computers' addresses as static peers
+(``ROS_STATIC_PEERS``); ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` turns off Fast DDS's shared-memory transport (the
+namespaces share /dev/shm), so every message crosses a veth link, which the link counters confirm.
+
+Loss across the links with ``tc netem`` would be the next step; this kernel has no ``sch_netem`` (``tc qdisc add
+... netem`` answers "Specified qdisc kind is unknown"), so that test skips with the reason.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rel_harness import CONFIG, NodeRun, free_domain, ros_env
+
+from amphi_formation.scenario import load_scenario
+from amphi_sim.engine import run_batch
+
+SUBNET = "10.213.7"  # addresses exist only inside the namespaces created here
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, check=check, timeout=20)
+
+
+def netns_unavailable() -> str | None:
+    """Why network namespaces cannot be used here, or None."""
+    if shutil.which("ip") is None:
+        return "no `ip` command (iproute2)"
+    if os.geteuid() != 0:
+        return "not root: `ip netns add` needs CAP_SYS_ADMIN"
+    name = f"amphiprobe{os.getpid()}"
+    probe = _ip("netns", "add", name, check=False)
+    if probe.returncode != 0:
+        return f"`ip netns add` failed: {probe.stderr.strip()}"
+    _ip("netns", "del", name, check=False)
+    return None
+
+
+@contextmanager
+def lan(hosts: list[str]) -> Iterator[dict[str, tuple[str, str, str]]]:
+    """Namespaces ``<p>-<host>`` with ``SUBNET.<i+1>/24`` on a veth into the bridge namespace ``<p>-br``.
+
+    Yields host -> (namespace, address, veth name). Everything is deleted on exit."""
+    p = f"am{os.getpid() % 100000}"
+    bridge = f"{p}-br"
+    made: list[str] = []
+    try:
+        _ip("netns", "add", bridge)
+        made.append(bridge)
+        _ip("-n", bridge, "link", "add", "br0", "type", "bridge")
+        _ip("-n", bridge, "link", "set", "br0", "up")
+        out = {}
+        for i, host in enumerate(hosts):
+            ns, addr, dev, peer = f"{p}-{host}", f"{SUBNET}.{i + 1}", f"{p}h{i}", f"{p}b{i}"
+            _ip("netns", "add", ns)
+            made.append(ns)
+            _ip("-n", ns, "link", "add", dev, "type", "veth", "peer", "name", peer, "netns", bridge)
+            _ip("-n", bridge, "link", "set", peer, "master", "br0")
+            _ip("-n", bridge, "link", "set", peer, "up")
+            _ip("-n", ns, "addr", "add", f"{addr}/24", "dev", dev)
+            _ip("-n", ns, "link", "set", dev, "up")
+            _ip("-n", ns, "link", "set", "lo", "up")
+            out[host] = (ns, addr, dev)
+        yield out
+    finally:
+        for ns in reversed(made):
+            _ip("netns", "del", ns, check=False)
+
+
+def link_bytes(ns: str, dev: str) -> int:
+    """Bytes received + sent on ``dev`` in namespace ``ns``."""
+    info = json.loads(_ip("-n", ns, "-s", "-j", "link", "show", dev).stdout)[0]["stats64"]
+    return int(info["rx"]["bytes"]) + int(info["tx"]["bytes"])
+
+
+@pytest.mark.timeout(90)
+def test_paper_fig8_across_network_namespaces(tmp_path: Path, record_property: pytest.RecordProperty) -> None:
+    reason = netns_unavailable()
+    if reason:
+        pytest.skip(f"network namespaces unavailable: {reason}")
+    scenario = CONFIG / "paper_fig8.yaml"
+    sc = load_scenario(scenario)
+    hosts = ["sim"] + [f"robot{sc.ids[i]}" for i in sc.controlled]
+    domain = free_domain()
+    with lan(hosts) as net:
+        peers = ";".join(addr for _, addr, _ in net.values())
+        env = ros_env(domain, ROS_STATIC_PEERS=peers, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+        with NodeRun(scenario, tmp_path / "run", domain_id=domain, env=env,
+                     prefix=lambda name: ["ip", "netns", "exec", net[name][0]]) as run:
+            run.wait_sim(80)
+        crossed = {h: link_bytes(ns, dev) for h, (ns, _, dev) in net.items()}
+    summary = run.summary()
+    batch = run_batch(sc)
+    np.testing.assert_array_equal(np.load(run.run_dir / "positions.npy"), batch.positions)
+    assert [e["events"] for e in summary["edges"]] == [e.events for e in batch.summary.edges]
+    assert summary["extra"]["events_complete"] is True and summary["extra"]["rejected_inputs"] == {}
+    # every computer's traffic went over its veth link: clouds, commands, events, discovery
+    assert all(b > 100_000 for b in crossed.values()), crossed
+    record_property("veth_bytes", crossed)
+    record_property("sim_per_wall", summary["extra"]["sim_per_wall"])
+
+
+def test_loss_across_the_links_with_netem() -> None:
+    reason = netns_unavailable()
+    if reason:
+        pytest.skip(f"network namespaces unavailable: {reason}")
+    with lan(["a"]) as net:
+        ns, _, dev = net["a"]
+        r = subprocess.run(["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "netem", "loss",
+                            "10%"], capture_output=True, text=True, timeout=20)
+    if r.returncode != 0:
+        pytest.skip(f"tc netem unavailable in this kernel: {r.stderr.strip() or r.returncode} (the loss study uses "
+                    "the nodes' seeded input-path loss instead: scripts/loss_study.py)")
+    pytest.skip("tc netem works here: a netem variant of the multi-host run is not written yet")
