@@ -3,7 +3,9 @@ wall-clock timer."""
 
 from __future__ import annotations
 
+import os
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
@@ -69,28 +71,58 @@ def run_node(make: Callable[[], Node], argv: Sequence[str] | None) -> int:
     rclpy.init(args=list(argv) if argv is not None else sys.argv)
     node: Node | None = None
     executor: Any = None
+    status = 1  # an unexpected exception propagates with status 1 after the teardown
     try:
         try:
             node = make()
         except (ScenarioError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
-            return 2
+            status = 2
+            return status
         executor = make_executor([node])  # AMPHI_EXECUTOR, default the lean wait-set loop
         runnable: RunnableNode = node  # type: ignore[assignment]
-        return profiled(lambda: spin_until_finished(executor, [runnable]),
-                        profile_path(node.get_fully_qualified_name()))
+        status = profiled(lambda: spin_until_finished(executor, [runnable]),
+                          profile_path(node.get_fully_qualified_name()))
+        return status
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
+        status = 0
+        return status
     except Exception:
         if not rclpy.ok():  # e.g. a publish that raced the shutdown of the context by SIGINT/SIGTERM
-            return 0
+            status = 0
+            return status
         raise
     finally:
+        _bounded_teardown(executor, node, status)
+
+
+TEARDOWN_TIMEOUT_S = 1.5  # wall s the DDS teardown may take (inside the 2 s before a supervisor escalates to SIGTERM)
+
+
+def _bounded_teardown(executor: Any, node: Node | None, status: int) -> None:
+    """Destroy the executor, node and context; if Fast DDS hangs in it, leave the process anyway.
+
+    Fast DDS 2.14 can deadlock in ``destroy_participant`` while peers are leaving at the same moment (seen in
+    ~2 of 30 five-process exits: the main thread spins in ``DomainParticipant::set_listener``). SIGTERM cannot
+    help then (rclpy owns it), so the teardown runs in a thread and the process exits on its own after
+    ``TEARDOWN_TIMEOUT_S`` with its intended status instead of waiting for a SIGKILL.
+    """
+    def teardown() -> None:
         if executor is not None:
             executor.shutdown(timeout_sec=0.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+    worker = threading.Thread(target=teardown, name="dds-teardown", daemon=True)
+    worker.start()
+    worker.join(TEARDOWN_TIMEOUT_S)
+    if worker.is_alive():
+        print(f"warning: DDS teardown still running after {TEARDOWN_TIMEOUT_S:g} s; exiting without it",
+              file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
 
 
 def spin_until_finished(executor: Any, nodes: Sequence[RunnableNode]) -> int:
