@@ -10,7 +10,8 @@ process: ``--robots-per-process n``), ``single`` (the sim and every robot in one
 The figure is the sim's own ``sim_per_wall`` (summary.json: simulated time over the wall time from the first
 sample to the last integration, startup excluded). Each run is also checked against the batch engine (events and
 trajectory bit for bit). The machine is shared: before each run the script waits (up to ``--wait-s``) for the
-1-minute load average to drop below ``--max-load`` and records it; the table gives best and median of the runs.
+machine to be quiet (``--max-busy``: share of the CPU busy over 2 s; ``--max-load``: 1-minute load
+average) and records the load; the table gives best and median of the runs.
 ``AMPHI_EXECUTOR`` (``--executors``) selects the nodes' executor (lean wait-set loop, rclpy's
 SingleThreadedExecutor, rclpy.experimental.EventsExecutor).
 """
@@ -72,9 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenarios", default="paper_tuned,fleet_v12", help="comma-separated config/ names")
     ap.add_argument("--layouts", default=",".join(LAYOUTS), help="comma-separated: process, fleet, single")
-    ap.add_argument("--executors", default="lean", help="comma-separated AMPHI_EXECUTOR values (lean,single,events)")
+    ap.add_argument("--executors", default="lean,single,events",
+                    help="comma-separated AMPHI_EXECUTOR values (lean: the default; single; events)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--max-load", type=float, default=1.5, help="wait for a 1-min load average below this")
+    ap.add_argument("--max-busy", type=float, default=0.15, help="... and for under this share of the CPU busy")
     ap.add_argument("--wait-s", type=float, default=120.0, help="... for at most this long before each run")
     ap.add_argument("--profile", action="store_true", help="one run per case under cProfile (AMPHI_PROFILE_DIR)")
     ap.add_argument("--top", type=int, default=18, help="--profile: functions shown per process")
@@ -91,12 +94,12 @@ def main(argv: list[str] | None = None) -> int:
         robots = len(sc.controlled)
         for layout in args.layouts.split(","):
             for executor in args.executors.split(","):
-                if layout != "process" and executor != "lean" and len(args.executors.split(",")) > 1:
-                    continue  # executor comparisons: process layout only
+                if layout == "fleet" and executor != args.executors.split(",")[0]:
+                    continue  # executor comparisons: process and single layouts
                 speeds, loads, equal = [], [], True
                 repeats = 1 if args.profile else args.repeats
                 for r in range(repeats):
-                    loads.append(round(wait_for_quiet(args.max_load, args.wait_s), 2))
+                    loads.append(round(wait_for_quiet(args.max_load, args.wait_s, args.max_busy), 2))
                     extra_env = {"AMPHI_EXECUTOR": executor}
                     prof_dir = work / f"prof_{name}_{layout}_{executor}"
                     if args.profile:

@@ -30,7 +30,7 @@ from sensor_msgs.msg import PointCloud2
 
 from amphi_msgs_py.convert import CLOUD_FIELDS, CLOUD_POINT_STEP, NS_PER_S
 
-CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: plain CDR, little endian
+CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: plain CDR, little endian (then 2 bytes of options)
 _HEAD = struct.Struct("<iII")  # stamp.sec, stamp.nanosec, frame_id length (with its NUL)
 _U32 = struct.Struct("<I")
 _U32x2 = struct.Struct("<II")
@@ -87,6 +87,17 @@ class CloudView(NamedTuple):
     is_dense: bool
 
 
+def _little(buf: bytes) -> bool:
+    """The encapsulation says plain little-endian CDR (the options bytes, e.g. a padding count, do not matter)."""
+    return buf[:2] == CDR_LE[:2]
+
+
+def _ends_at(buf: bytes, end: int) -> bool:
+    """The message ends at ``end``, up to the 0-3 bytes that pad a serialized payload to a multiple of 4 (Fast DDS
+    adds them between processes, not within one)."""
+    return 0 <= len(buf) - end <= 3
+
+
 def _align(pos: int, n: int) -> int:
     """``pos`` counted from the start of the buffer (4-byte encapsulation header first), aligned to n."""
     return 4 + (pos - 4 + n - 1) // n * n
@@ -116,12 +127,12 @@ def _pad(out: bytes, n: int) -> bytes:
 def decode_twist_stamped(buf: bytes) -> TwistStampedView | TwistStamped:
     """Serialized ``geometry_msgs/TwistStamped`` -> a view (rclpy's message if not little-endian CDR)."""
     try:
-        if buf[:4] != CDR_LE:
+        if not _little(buf):
             raise ValueError("not CDR_LE")
         header, pos = _header(buf)
         pos = _align(pos, 8)
         lx, ly, lz, ax, ay, az = _VEC6.unpack_from(buf, pos)
-        if pos + 48 != len(buf):
+        if not _ends_at(buf, pos + 48):
             raise ValueError("size")
     except (ValueError, struct.error, UnicodeDecodeError):
         return deserialize_message(buf, TwistStamped)
@@ -131,12 +142,12 @@ def decode_twist_stamped(buf: bytes) -> TwistStampedView | TwistStamped:
 def decode_vector3_stamped(buf: bytes) -> Vector3StampedView | Vector3Stamped:
     """Serialized ``geometry_msgs/Vector3Stamped`` -> a view (rclpy's message if not little-endian CDR)."""
     try:
-        if buf[:4] != CDR_LE:
+        if not _little(buf):
             raise ValueError("not CDR_LE")
         header, pos = _header(buf)
         pos = _align(pos, 8)
         x, y, z = _VEC3.unpack_from(buf, pos)
-        if pos + 24 != len(buf):
+        if not _ends_at(buf, pos + 24):
             raise ValueError("size")
     except (ValueError, struct.error, UnicodeDecodeError):
         return deserialize_message(buf, Vector3Stamped)
@@ -145,7 +156,7 @@ def decode_vector3_stamped(buf: bytes) -> Vector3StampedView | Vector3Stamped:
 
 def decode_clock_ns(buf: bytes) -> int:
     """Serialized ``rosgraph_msgs/Clock`` -> its time in integer nanoseconds."""
-    if buf[:4] == CDR_LE and len(buf) == 12:
+    if _little(buf) and _ends_at(buf, 12):
         sec, nanosec = struct.unpack_from("<iI", buf, 4)
     else:
         stamp = deserialize_message(buf, Clock).clock
@@ -157,7 +168,7 @@ def decode_cloud(buf: bytes) -> CloudView | PointCloud2:
     """Serialized ``sensor_msgs/PointCloud2`` -> a view whose ``data`` is a memoryview into ``buf`` (rclpy's
     message if not little-endian CDR or malformed; any field layout is read, the validators judge it)."""
     try:
-        if buf[:4] != CDR_LE:
+        if not _little(buf):
             raise ValueError("not CDR_LE")
         header, pos = _header(buf)
         pos = _align(pos, 4)
@@ -183,7 +194,7 @@ def decode_cloud(buf: bytes) -> CloudView | PointCloud2:
         pos = _align(pos + 1, 4)
         point_step, row_step, ndata = struct.unpack_from("<III", buf, pos)
         pos += 12
-        if pos + ndata + 1 != len(buf):
+        if not _ends_at(buf, pos + ndata + 1):
             raise ValueError("size")
         data = memoryview(buf)[pos:pos + ndata]
         is_dense = buf[pos + ndata] != 0

@@ -122,14 +122,7 @@ def check_points(
         too_large = xyz_a.size > 0 and float(np.linalg.norm(xyz_a, axis=1).max()) > max_norm
     if too_large:
         return TOO_LARGE
-    if self_id is not None and bool((ids_a == self_id).any()):
-        return SELF_ID
-    known = np.fromiter((int(i) for i in known_ids), dtype=np.int64)
-    if not np.isin(ids_a, known).all():
-        return UNKNOWN_ID
-    if np.unique(ids_a).size != ids_a.size:
-        return DUPLICATE_ID
-    return None
+    return _check_ids(ids_a.tolist(), known_ids, self_id)
 
 
 SMALL_CLOUD = 16  # detections: up to this many, check_points works on Python floats (fewer numpy calls)
@@ -144,6 +137,11 @@ def _check_small_points(ids: list[Any], flat: list[float], known_ids: Collection
     for x, y, z in zip(it, it, it, strict=True):
         if math.sqrt(x * x + y * y + z * z) > max_norm:  # (x² + y²) + z², as np.linalg.norm(axis=1) sums
             return TOO_LARGE
+    return _check_ids(ids, known_ids, self_id)
+
+
+def _check_ids(ids: list[Any], known_ids: Collection[int], self_id: int | None) -> str | None:
+    """self_id, unknown_id, duplicate_id, in that order, with sets (np.isin sorts: slower at every size here)."""
     if self_id is not None and self_id in ids:
         return SELF_ID
     known = known_ids if isinstance(known_ids, (set, frozenset)) else {int(i) for i in known_ids}

@@ -117,3 +117,14 @@ def test_fallbacks_and_clock() -> None:
     assert not isinstance(out_cloud, rawcdr.CloudView)
     assert rawcdr.decode_clock_ns(serialize_message(clock_msg(12_345_678_901))) == 12_345_678_901
     assert deserialize_message(serialize_message(Clock()), Clock) == Clock()
+
+
+def test_payload_padding_between_processes() -> None:
+    """Between processes Fast DDS pads a serialized payload to a multiple of 4: the fast paths must still read it
+    (a cloud of 3 points is 241 bytes, 244 on the wire)."""
+    cloud = serialize_message(points_to_cloud(7, "robot1/base_link", [2, 3, 4], np.eye(3)))
+    ev = serialize_message(vector3_stamped(7, "robot1", [1.0, 2.0, 3.0]))
+    for pad in range(4):
+        assert isinstance(rawcdr.decode_cloud(cloud + b"\x00" * pad), rawcdr.CloudView)
+        assert isinstance(rawcdr.decode_vector3_stamped(ev + b"\x00" * pad), rawcdr.Vector3StampedView)
+    assert len(cloud) % 4 == 1  # (the case that needs it)
