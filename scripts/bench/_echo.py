@@ -5,7 +5,8 @@
 
 Same topics, types and QoS as a realtime run (amphi_msgs_py), the lean executor, no computation: what is left is
 rclpy, Fast DDS and the wake-ups. ``--raw`` takes and publishes serialized bytes (as the robot node's per-sample
-topics do), ``--sim-time`` subscribes /clock as a realtime robot does. bench_robot_loop.py measures its CPU.
+topics do), ``--sim-time`` subscribes /clock as a robot on sim time (realtime at another speed than 1x) does.
+bench_robot_loop.py measures its CPU.
 """
 
 from __future__ import annotations

@@ -12,15 +12,16 @@ over a window of the run:
   into the Python main thread and Fast DDS's threads (``/proc/<pid>/task``);
 * phases: the robot node's own counters (diagnostics ``receive_us``, ``math_us``, ``publish_us``: CPU time of its
   thread per computed sample — decode + checks of the cloud, controller + frames, publishing events and cmd_vel),
-  times the rate; "other" is the rest of the main thread: the executor's wait-set loop, taking messages, the /clock
-  subscription of ``use_sim_time``, the 5 Hz status timer;
+  times the rate; "other" is the rest of the main thread: the executor's wait-set loop, taking messages, the 5 Hz
+  status timer (a realtime run at 1x is on the system clock, as on a robot: no ``/clock`` subscription);
 * memory: RSS and PSS (shared libraries split among the processes mapping them) from ``/proc/<pid>``.
 
 ``periodic`` (every edge fires every sample: two events and a command per sample) is the time-driven comparison.
 The ``fleet`` row is three robot nodes in one process (``--robots-per-process 3``): its CPU divided by three.
 The ``floor`` rows (scripts/bench/_echo.py) are a node that takes the same cloud and answers with a command, no
-computation, through rclpy's messages and through the raw bytes the robot node uses: what rclpy and Fast DDS cost
-by themselves on this machine. Runs wait for a quiet machine (``--max-busy``) and give best and median.
+computation, through rclpy's messages and through the raw bytes the robot node uses (and with the ``/clock``
+subscription a sim-time robot adds): what rclpy and Fast DDS cost by themselves on this machine. Runs wait for a
+quiet machine (``--max-busy``) and give best and median.
 """
 
 from __future__ import annotations
@@ -106,11 +107,11 @@ def robot_case(policy: str, rate: float, duration: float, warmup: float, fleet: 
             "rejected": st[0]["rejected"]}
 
 
-def floor_case(rate: float, duration: float, warmup: float, raw: bool) -> dict[str, Any]:
+def floor_case(rate: float, duration: float, warmup: float, raw: bool, sim_time: bool = False) -> dict[str, Any]:
     env = ros_env({"ROS_DOMAIN_ID": str(free_domain())})
     procs: list[subprocess.Popen[bytes]] = []
     try:
-        flags = ["--sim-time"] + (["--raw"] if raw else [])
+        flags = (["--sim-time"] if sim_time else []) + (["--raw"] if raw else [])
         for rid in (1, 2, 3):
             procs.append(subprocess.Popen([sys.executable, str(HERE / "_echo.py"), "echo", str(rid), *flags],
                                           env=env))
@@ -157,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
         cases.append(("floor: echo node, rclpy messages",
                       lambda: floor_case(args.rate, args.duration, args.warmup, False)))
         cases.append(("floor: echo node, raw bytes", lambda: floor_case(args.rate, args.duration, args.warmup, True)))
+        cases.append(("floor: echo node, raw bytes + /clock", lambda: floor_case(args.rate, args.duration, args.warmup,
+                                                                                 True, sim_time=True)))
     rows = []
     for name, fn in cases:
         runs, loads, busy = [], [], []

@@ -41,6 +41,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)")
     p.add_argument("--allow-gamma-above-bound", action="store_true",
                    help="run even if trigger.gamma is not below the correct bound")
+    p.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
+                   help="realtime mode: sim seconds per wall second (default 1: every node on the system clock; "
+                        "another factor puts the robots on the sim's /clock; give robots and sim the same)")
     add_discovery_range(p)
 
 
@@ -48,7 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     r = subparsers.add_parser(
         "robot", help="run one robot node (on a robot, or by hand)",
         description="Run the robot node of robot ID from SCENARIO in this process; arguments after --ros-args go "
-                    "to the node (e.g. --ros-args -p use_sim_time:=false on real hardware).")
+                    "to the node. In realtime at factor 1 (the default) it reads the system clock, as on a real robot.")
     _common(r)
     r.add_argument("--id", type=int, required=True, dest="robot_id", metavar="I", help="robot id in the scenario")
     r.add_argument("--run-dir", metavar="DIR",
@@ -62,8 +65,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     s.add_argument("--run-dir", metavar="DIR", help="run directory (default runs/<scenario>-<timestamp>)")
     s.add_argument("--no-autostart", action="store_true",
                    help="wait for an external /formation/start instead of sending it when every robot is ready")
-    s.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
-                   help="realtime mode: sim seconds per wall second (default 1)")
     s.set_defaults(func=run_sim)
 
 
@@ -101,13 +102,15 @@ def run_robot(args: argparse.Namespace) -> int:
         raise CliError(f"--id {rid}: not a robot of {sc.name} (robots {', '.join(map(str, sc.ids))})")
     if not sc.robots[sc.index(rid)].controlled:
         raise CliError(f"--id {rid}: robot {rid} of {sc.name} is scripted (moved by the sim), it runs no node")
+    if not args.realtime_factor > 0:
+        raise CliError(f"--realtime-factor: must be > 0, got {args.realtime_factor:g}")
     temporary = not args.run_dir
     directory = _prepare_dir(Path(args.run_dir) if args.run_dir
                              else Path(tempfile.mkdtemp(prefix=f"amphi-robot{rid}-")))
     try:
         scenario_file = orchestrator.write_scenario(sc, directory / "scenario.yaml", args.allow_gamma_above_bound)
         params = write_params(directory / "params" / f"robot{rid}.yaml", ANY_NODE,
-                              node_params(scenario_file, rid, args.mode, directory))
+                              node_params(scenario_file, rid, args.mode, directory, args.realtime_factor))
         _set_environment(args, directory)
         print(f"amphi robot: robot {rid} of {sc.name} ({args.mode}), parameters {params}", file=sys.stderr)
         from amphi_ros.robot_node import main as robot_main
@@ -126,9 +129,8 @@ def run_sim(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else orchestrator.default_run_dir(sc.name)
     directory = _prepare_dir(run_dir)
     scenario_file = orchestrator.write_scenario(sc, directory / "scenario.yaml", args.allow_gamma_above_bound)
-    values = node_params(scenario_file, None, args.mode, directory)
+    values = node_params(scenario_file, None, args.mode, directory, args.realtime_factor)
     values["autostart"] = not args.no_autostart
-    values["realtime_factor"] = float(args.realtime_factor)
     params = write_params(directory / "params" / "sim.yaml", ANY_NODE, values)
     _set_environment(args, directory)
     print(f"amphi sim: {sc.name} ({args.mode}), {len(sc.controlled)} robot nodes expected "

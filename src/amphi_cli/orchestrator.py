@@ -51,7 +51,7 @@ import yaml
 from amphi_cli.common import CliError, load
 from amphi_formation.metrics import RunSummary, format_table
 from amphi_formation.scenario import Scenario, ScenarioError, require_gamma_ok
-from amphi_ros.params import MODES, node_params, write_params
+from amphi_ros.params import MODES, node_params, start_time_ns, write_params
 from amphi_ros.recorder_node import FULL_NAME as RECORDER_NODE
 from amphi_ros.recorder_node import recorder_command, recorder_params
 
@@ -312,8 +312,7 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
     domain = opts.domain_id if opts.domain_id is not None else pick_domain_id()
     children: list[ChildSpec] = []
     sim_params = write_params(run_dir / "params" / "sim.yaml", SIM_NODE,
-                              {**node_params(scenario_file, None, opts.mode, run_dir),
-                               "realtime_factor": float(opts.realtime_factor)})
+                              node_params(scenario_file, None, opts.mode, run_dir, opts.realtime_factor))
     children.append(ChildSpec(SIM_CHILD, SIM_NODE,
                               [python, "-m", "amphi_ros.sim_node", "--ros-args", "--params-file", str(sim_params)],
                               run_dir / "logs" / f"{SIM_CHILD}.log"))
@@ -321,7 +320,7 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
     for i in sc.controlled:
         rid = sc.ids[i]
         robot_params[rid] = write_params(run_dir / "params" / f"{robot_child(rid)}.yaml", robot_node(rid),
-                                         node_params(scenario_file, rid, opts.mode, run_dir))
+                                         node_params(scenario_file, rid, opts.mode, run_dir, opts.realtime_factor))
     if opts.single_process:  # one child, named "sim": it ends (exit 0) when the sim has finished
         argv = [python, "-m", "amphi_ros.fleet_host", "--sim", "--robots", ",".join(map(str, robot_params)),
                 "--scenario", str(scenario_file), "--ros-args", "--params-file", str(sim_params)]
@@ -737,10 +736,10 @@ class RosMonitor:
     def state(self, node: str) -> str | None:
         return self.status.get(node, {}).get("state")
 
-    def publish_start(self, scenario_name: str) -> None:
+    def publish_start(self, scenario_name: str, t0_ns: int) -> None:
         from amphi_msgs_py.convert import start_msg
 
-        self._start_pub.publish(start_msg(0, scenario_name))
+        self._start_pub.publish(start_msg(t0_ns, scenario_name))
 
     def close(self, timeout: float = ROS_TEARDOWN_S) -> bool:
         """Destroy the node and shut its context down, waiting at most ``timeout``; True once that finished.
@@ -890,7 +889,9 @@ def run(opts: RunOptions, out: IO[str] | None = None, err: IO[str] | None = None
     err = err or sys.stderr
     plan = prepare(opts)
     sc = plan.scenario
-    _say(err, f"amphi run: {sc.name}, {plan.mode}, sim + {len(plan.children) - 1} robot processes, "
+    layout = (f"sim and {len(sc.controlled)} robots in one process" if opts.single_process
+              else f"sim + {len(plan.children) - 1} robot processes")
+    _say(err, f"amphi run: {sc.name}, {plan.mode}, {layout}, "
               f"ROS_DOMAIN_ID={plan.domain_id}, ROS_AUTOMATIC_DISCOVERY_RANGE={opts.discovery_range}, "
               f"run dir {plan.run_dir}")
     sup = Supervisor(plan.children, plan.env)
@@ -1001,7 +1002,7 @@ def _supervise(plan: RunPlan, opts: RunOptions, sup: Supervisor, mon: RosMonitor
         if not started:
             states = {node: mon.state(node) for node in nodes}
             if all(s == "ready" for s in states.values()):
-                mon.publish_start(sc.name)
+                mon.publish_start(sc.name, start_time_ns(opts.mode, opts.realtime_factor, time.time_ns()))
                 started = True
                 sup.snapshot_shm(force=True)
                 own_shm = shm_owned_by([os.getpid()]).get(os.getpid(), set())

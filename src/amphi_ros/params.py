@@ -14,7 +14,20 @@ MODES = ("lockstep", "realtime")
 ANY_NODE = "/**"  # params-file key that matches every node of the process
 
 
-def node_params(scenario_file: str | Path, robot_id: int | None, mode: str, run_dir: str | Path) -> dict[str, Any]:
+def wall_clock(mode: str, realtime_factor: float = 1.0) -> bool:
+    """Whether a run's clock is the system clock: realtime at 1x, as on the robots. Then t0 is the system time at
+    the start and every node reads the system clock (no ``/clock`` wake-up per sample); lockstep runs and realtime
+    runs at another speed are on sim time from t0 = 0, driven by the sim's ``/clock``."""
+    return mode == "realtime" and realtime_factor == 1.0
+
+
+def start_time_ns(mode: str, realtime_factor: float, now_ns: int) -> int:
+    """t0 of a run started at system time ``now_ns``: that time on the system clock (:func:`wall_clock`), else 0."""
+    return int(now_ns) if wall_clock(mode, realtime_factor) else 0
+
+
+def node_params(scenario_file: str | Path, robot_id: int | None, mode: str, run_dir: str | Path,
+                realtime_factor: float = 1.0) -> dict[str, Any]:
     """Parameters of one node: a robot node if ``robot_id`` is given, else the sim node.
 
     Paths are made absolute (nodes may run in another working directory).
@@ -25,14 +38,14 @@ def node_params(scenario_file: str | Path, robot_id: int | None, mode: str, run_
                               "run_dir": str(Path(run_dir).resolve())}
     if robot_id is None:
         params["use_sim_time"] = False  # the sim is the clock
-        params["realtime_factor"] = 1.0
+        params["realtime_factor"] = float(realtime_factor)
     else:
         if isinstance(robot_id, bool) or not isinstance(robot_id, int) or robot_id < 1:
             raise ValueError(f"robot_id: expected a positive integer, got {robot_id!r}")
         params["robot_id"] = robot_id
-        # Realtime: the robots' clock is the sim's /clock. Lockstep: the sample stamps are the clock, and not
-        # subscribing /clock halves the robots' executor wake-ups.
-        params["use_sim_time"] = mode == "realtime"
+        # Realtime at another speed than 1x: the robots' clock is the sim's /clock. At 1x: the system clock, as on
+        # hardware. Lockstep: the sample stamps are the clock. Not subscribing /clock halves the wake-ups.
+        params["use_sim_time"] = mode == "realtime" and not wall_clock(mode, realtime_factor)
     return params
 
 

@@ -72,6 +72,7 @@ MAX_RELATIVE_M = 1.0e4  # plausible bound on a measured relative position or an 
 STATUS_PERIOD_S = 0.2  # wall clock: readiness status until started
 STATUS_EVERY = 5  # ... then every 5th tick (1 Hz)
 EVENT_FUTURE_SAMPLES = 2  # a remote event may be this many samples ahead of the head's clock
+CLOCK_MISMATCH_NS = 3600 * 10**9  # a start this far from the node's clock is on another clock (sim vs system)
 WARN_AGE_S = 1.0  # diagnostics warn when the newest measurement is older than this (while running)
 
 WAITING, READY, RUNNING, DONE = "waiting", "ready", "running", "done"
@@ -228,6 +229,12 @@ class RobotNode(Node):
         if self._t0_ns is not None:
             return  # the first start wins (the latched message is re-delivered on re-match)
         self._t0_ns = t0_ns
+        if not self._lockstep and abs(self._now_ns() - t0_ns) > CLOCK_MISMATCH_NS:  # would reject every cloud
+            self.get_logger().warning(
+                f"t0 of the start is {(self._now_ns() - t0_ns) / 1e9:.0f} s from this node's clock: the start is on "
+                f"{'system' if t0_ns else 'sim'} time and this node on "
+                f"{'sim' if self.get_parameter('use_sim_time').value else 'system'} time (use_sim_time; the same "
+                "--realtime-factor for robots and sim)")
         if self._state != DONE:
             self._state = RUNNING
         self._publish_status()

@@ -54,7 +54,7 @@ from amphi_msgs_py.validate import (
     check_vector,
 )
 from amphi_ros.guard import GuardRotation, PublisherGuard, intruder_report
-from amphi_ros.params import MODES
+from amphi_ros.params import MODES, start_time_ns
 from amphi_ros.runtime import NODE_OPTIONS, publisher, run_node, subscription, wall_timer
 from amphi_sim.engine import schedule_sample, summarize_run
 from amphi_sim.world import SensingModel, integrate
@@ -235,7 +235,8 @@ class SimNode(Node):
         if self._state != READY:
             return
         if self._t0_ns is None and self._start_pub is not None and all(s == "ready" for s in self._robot_state):
-            self._start_pub.publish(start_msg(0, self.scenario.name))  # received back through _on_start
+            t0_ns = start_time_ns(self.mode, self._rt_factor, self.get_clock().now().nanoseconds)
+            self._start_pub.publish(start_msg(t0_ns, self.scenario.name))  # received back through _on_start
             self._start_pub = None  # once
             return
         if self._t0_ns is None:

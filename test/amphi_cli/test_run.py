@@ -313,7 +313,7 @@ def test_prepare_writes_the_run_directory(tmp_path: Path) -> None:
     params = yaml.safe_load((plan.run_dir / "params" / "robot2.yaml").read_text())
     assert params == {"/robot2/robot": {"ros__parameters": {
         "scenario_file": str(plan.scenario_file), "mode": "realtime", "run_dir": str(plan.run_dir),
-        "robot_id": 2, "use_sim_time": True}}}
+        "robot_id": 2, "use_sim_time": False}}}  # realtime at 1x: the system clock, as on a robot
     assert "<initialAnnouncements>" in (plan.run_dir / "fastdds_profile.xml").read_text()
 
 

@@ -31,7 +31,7 @@ from std_msgs.msg import Header
 from amphi_formation.scenario import load_scenario
 from amphi_msgs_py import qos, topics
 from amphi_msgs_py.convert import start_msg
-from amphi_ros.params import node_params, write_params
+from amphi_ros.params import node_params, start_time_ns, write_params
 from amphi_ros.recorder_node import FULL_NAME, recorder_command, recorder_params
 
 RECORDER = FULL_NAME
@@ -151,7 +151,7 @@ class RosSystem:
 
     def start(self) -> None:
         self.start_pub = self.node.create_publisher(Header, topics.START, qos.latched_qos())
-        self.start_pub.publish(start_msg(0, self.sc.name))
+        self.start_pub.publish(start_msg(start_time_ns(self.mode, 1.0, time.time_ns()), self.sc.name))
 
     def wait_sim(self, timeout_s: float = 120.0) -> None:
         others = tuple(n for n in self.procs if n != SIM)

@@ -107,6 +107,17 @@ def test_fleet_mode_lockstep_paper_fig8_k3_equals_batch(tmp_path: Path) -> None:
 
 
 @pytest.mark.timeout(300)
+def test_fleet_mode_fleet_v12_two_hosts_equals_batch(tmp_path: Path) -> None:
+    """12 robots in two host processes of 6 (the layout bench_fleet.py measures): the batch engine's events and
+    trajectory bit for bit, every input admitted (the sim's publisher checks see /robot<i>/robot on each cmd_vel
+    and event topic, as with a process per robot)."""
+    proc, run_dir, out_json = amphi_run(tmp_path, "fleet_v12.yaml", "--robots-per-process", "6")
+    assert proc.returncode == 0, proc.stderr
+    assert set(child_pids(run_dir)) == {"sim", "robots1-6", "robots7-12"}
+    assert_equals_batch("fleet_v12.yaml", run_dir, out_json)
+
+
+@pytest.mark.timeout(300)
 def test_fleet_mode_uneven_groups_with_a_remote_edge(tmp_path: Path) -> None:
     """K = 2 over 3 robots: robots 1-2 share a process, robot 3 has one of its own (a host of one); edge 2 (3 <- 2)
     is sensed by robot 1, so its events travel from one host process to the other."""

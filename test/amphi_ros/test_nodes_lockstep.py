@@ -32,7 +32,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from amphi_formation.scenario import Scenario, load_scenario
 from amphi_msgs_py import qos, topics
 from amphi_msgs_py.convert import start_msg
-from amphi_ros.params import node_params, write_params
+from amphi_ros.params import node_params, start_time_ns, write_params
 from amphi_sim.engine import run_batch
 from conftest import CONFIG
 
@@ -104,12 +104,13 @@ def orchestrator_node(domain_id: int) -> Iterator[tuple[Node, SingleThreadedExec
 
 def run_lockstep(sc: Scenario, scenario_file: Path, run_dir: Path, profile_dir: Path | None = None,
                  mode: str = "lockstep", sim_params: dict[str, object] | None = None,
-                 observed: dict[str, Observed] | None = None
+                 observed: dict[str, Observed] | None = None, realtime_factor: float = 1.0
                  ) -> tuple[dict[str, float], dict[str, dict[str, str]]]:
     """Run the scenario as processes; returns timings and every node's last diagnostics values.
 
     Raises AssertionError with the node logs on failure. With ``profile_dir`` every node runs under cProfile and
-    writes ``<profile_dir>/<node>.prof``; ``mode`` and ``sim_params`` (extra sim parameters) serve realtime runs.
+    writes ``<profile_dir>/<node>.prof``; ``mode``, ``realtime_factor`` and ``sim_params`` (extra sim parameters)
+    serve realtime runs.
     ``observed``: topics to subscribe before the nodes start (type and QoS from ``amphi_msgs_py.topics.all_topics``),
     filled with their message count and last message.
     """
@@ -117,12 +118,13 @@ def run_lockstep(sc: Scenario, scenario_file: Path, run_dir: Path, profile_dir: 
     env = ros_env(domain_id)
     cmds = {"/sim": ["-m", "amphi_ros.sim_node", "--ros-args", "--params-file",
                      str(write_params(run_dir / "params" / "sim.yaml", "/sim",
-                                      {**node_params(scenario_file, None, mode, run_dir), **(sim_params or {})}))]}
+                                      {**node_params(scenario_file, None, mode, run_dir, realtime_factor),
+                                       **(sim_params or {})}))]}
     for i in sc.controlled:
         rid = sc.ids[i]
         name = f"/{topics.robot_name(rid)}/robot"
         params = write_params(run_dir / "params" / f"robot{rid}.yaml", name,
-                              node_params(scenario_file, rid, mode, run_dir))
+                              node_params(scenario_file, rid, mode, run_dir, realtime_factor))
         cmds[name] = ["-m", "amphi_ros.robot_node", "--ros-args", "--params-file", str(params),
                       "-r", f"__ns:=/{topics.robot_name(rid)}"]
     procs: dict[str, subprocess.Popen[bytes]] = {}
@@ -156,7 +158,7 @@ def run_lockstep(sc: Scenario, scenario_file: Path, run_dir: Path, profile_dir: 
                 executor.spin_once(timeout_sec=0.05)
             t_ready = time.monotonic()
             start_pub = node.create_publisher(Header, topics.START, qos.latched_qos())
-            start_pub.publish(start_msg(0, sc.name))
+            start_pub.publish(start_msg(start_time_ns(mode, realtime_factor, time.time_ns()), sc.name))
             sim = procs["/sim"]
             deadline = time.monotonic() + RUN_TIMEOUT_S
             while sim.poll() is None:
@@ -251,7 +253,7 @@ def test_realtime_paper_fig8_converges_and_counts(tmp_path: Path) -> None:
     scenario_file = CONFIG / "paper_fig8.yaml"
     sc = load_scenario(scenario_file)
     observed = {topics.MARKERS: Observed(), topics.CLOCK: Observed(), topics.pose_topic(4): Observed()}
-    _, diagnostics = run_lockstep(sc, scenario_file, tmp_path, mode="realtime", sim_params={"realtime_factor": 4.0},
+    _, diagnostics = run_lockstep(sc, scenario_file, tmp_path, mode="realtime", realtime_factor=4.0,
                                   observed=observed)
     ros = json.loads((tmp_path / "summary.json").read_text())
     assert ros["samples"] == sc.samples
@@ -275,7 +277,9 @@ def test_realtime_paper_fig8_converges_and_counts(tmp_path: Path) -> None:
 
 def test_params_file_is_read_by_rclpy(tmp_path: Path) -> None:
     scenario_file = CONFIG / "paper_fig8.yaml"
-    path = write_params(tmp_path / "robot2.yaml", "/robot2/robot", node_params(scenario_file, 2, "realtime", tmp_path))
+    # realtime at 2x: the robots follow the sim's /clock
+    path = write_params(tmp_path / "robot2.yaml", "/robot2/robot",
+                        node_params(scenario_file, 2, "realtime", tmp_path, realtime_factor=2.0))
     context = Context()
     rclpy.init(context=context, args=["--ros-args", "--params-file", str(path)], domain_id=random.randint(100, 230))
     try:
@@ -291,4 +295,12 @@ def test_params_file_is_read_by_rclpy(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="mode"):
         node_params(scenario_file, 1, "fast", tmp_path)
     assert node_params(scenario_file, 1, "lockstep", tmp_path)["use_sim_time"] is False
+    assert node_params(scenario_file, 1, "realtime", tmp_path)["use_sim_time"] is False  # 1x: the system clock
+    assert node_params(scenario_file, None, "realtime", tmp_path, 2.0)["realtime_factor"] == 2.0
     assert "robot_id" not in node_params(scenario_file, None, "lockstep", tmp_path)
+
+
+def test_start_time_is_the_system_time_only_in_realtime_at_1x() -> None:
+    assert start_time_ns("realtime", 1.0, 1_765_000_000_123_456_789) == 1_765_000_000_123_456_789
+    assert start_time_ns("realtime", 2.0, 1_765_000_000_123_456_789) == 0
+    assert start_time_ns("lockstep", 1.0, 1_765_000_000_123_456_789) == 0
