@@ -9,15 +9,17 @@ remote edge gives one event per sample and the network carries every robot's eve
 
 Method: the robot processes run ``scripts/bench/_trace_robot.py`` — the unchanged ``RobotNode`` with probes that
 read CLOCK_MONOTONIC (one clock for all processes of the host; nothing is added to the messages) right before
-robot 1's ``publish`` of each event and in robot 3 when its executor hands the node the event. Events are matched
-by (edge, stamp). Figures:
+robot 1's ``publish`` of each event and in robot 3 when its executor hands the node the event, when the node hands
+it to its controller and when the controller re-drives the command with it. Events are matched by (edge, stamp).
+Figures:
 
-* ``delivery`` (the target): publish -> the head's event callback (Fast DDS, the head's wake-up and executor, the
-  decode): when the head's controller has the event; validated and handed to ``FleetController.receive_event``
-  right after (``accepted``) — unless it arrived before the head ran that sample, when the batch engine's rule
-  holds it for the head's next sample;
-* ``applied`` (for information): publish -> the head's first control step that uses it, which by that rule is the
-  head's next sample: about one control period, whatever the network does.
+* ``applied`` (the target: "to the head robot's controller using it"): publish -> the head's controller has
+  computed the thruster command with the event: a realtime head re-drives when the event arrives
+  (``FleetController.redrive``, parameter ``redrive_on_event``, default on in realtime); an event that arrived
+  before the head ran that sample waits for the head's next sample (the batch engine's rule);
+* ``delivery``: publish -> the head's event callback (Fast DDS, the head's wake-up and executor, the decode);
+* ``applied, next-sample rule`` (``--rule-runs``, for comparison): the same with ``redrive_on_event:=false``, when
+  the head uses the event at its next sample as in lockstep and in the batch engine: about one control period.
 """
 
 from __future__ import annotations
@@ -50,18 +52,23 @@ COLUMNS = [("metric", "latency", ""), ("events", "events", "d"), ("p50_ms", "p50
            ("target", "target", ""), ("met", "met?", ""), ("runs", "runs", "d"), ("load", "load 1m", "")]
 
 
+REDRIVE = [True]  # the robots' redrive_on_event of the next run
+
+
 def traced_robot_children(*args: Any, **kwargs: Any) -> list[orchestrator.ChildSpec]:
     specs = _robot_children(*args, **kwargs)
     for spec in specs:
         i = spec.argv.index("amphi_ros.robot_node")
-        spec.argv = [spec.argv[0], str(TRACER), *spec.argv[i + 1:]]
+        spec.argv = [spec.argv[0], str(TRACER), *spec.argv[i + 1:],
+                     *([] if REDRIVE[0] else ["-p", "redrive_on_event:=false"])]
     return specs
 
 
 _robot_children = orchestrator.robot_children
 
 
-def one_run(rate: float, duration: float, work: Path) -> dict[str, Any]:
+def one_run(rate: float, duration: float, work: Path, redrive: bool = True) -> dict[str, Any]:
+    REDRIVE[0] = redrive
     sc0 = load_scenario(CONFIG / "paper_tuned.yaml", {"edges[1].sensed_by": SENSOR, "trigger.policy": "periodic",
                                                       "dt": 1.0 / rate, "duration": duration})
     scenario = work / f"remote_periodic_{len(list(work.iterdir()))}.yaml"
@@ -89,25 +96,31 @@ def one_run(rate: float, duration: float, work: Path) -> dict[str, Any]:
     sensor = json.loads((trace / f"trace_robot{SENSOR}.json").read_text())
     head = json.loads((trace / f"trace_robot{HEAD}.json").read_text())
     dt_ns = round(1e9 / rate)
+    t0 = int(head["t0_ns"])
     edge = 1
     pub = {stamp: t for e, stamp, t in sensor["pub"] if e == edge}
     rx: dict[int, int] = {}
     for e, stamp, t in head["rx"]:
         if e == edge and stamp not in rx:
             rx[stamp] = t
+    redriven = {k: t for e, k, t in head["redrive"] if e == edge}
     steps = sorted(head["step"])
-    first_step_after: dict[int, int] = {}
+    used: dict[int, int] = {}
     ks = [k for k, _ in steps]
     for stamp, t_rx in rx.items():
-        k = round(stamp / dt_ns)
-        i = bisect.bisect_right(ks, k)  # the head's first step of a later sample (the rule: applied at k + 1 on)
+        k = round((stamp - t0) / dt_ns)
+        if redriven.get(k, -1) >= t_rx:  # re-driven on arrival
+            used[stamp] = redriven[k]
+            continue
+        i = bisect.bisect_right(ks, k)  # else the head's first step of a later sample (the rule: applied at k + 1)
         while i < len(steps) and steps[i][1] < t_rx:
             i += 1
         if i < len(steps):
-            first_step_after[stamp] = steps[i][1]
+            used[stamp] = steps[i][1]
     common = sorted(set(pub) & set(rx))
     return {"delivery": [(rx[s] - pub[s]) / 1e6 for s in common],
-            "applied": [(first_step_after[s] - pub[s]) / 1e6 for s in common if s in first_step_after],
+            "applied": [(used[s] - pub[s]) / 1e6 for s in common if s in used],
+            "redriven": sum(1 for s in common if redriven.get(round((s - t0) / dt_ns), -1) >= rx[s]),
             "published": len(pub), "received": len(rx), "summary_extra": outcome.summary.extra if outcome.summary
             else None}
 
@@ -117,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=50.0, help="control rate, Hz")
     ap.add_argument("--duration", type=float, default=60.0, help="run length, s (rate x duration remote events)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--rule-runs", type=int, default=1,
+                    help="runs with redrive_on_event:=false (the next-sample rule), for comparison; 0 = none")
     ap.add_argument("--max-busy", type=float, default=0.15)
     ap.add_argument("--max-load", type=float, default=1.5)
     ap.add_argument("--wait-s", type=float, default=180.0)
@@ -126,30 +141,37 @@ def main(argv: list[str] | None = None) -> int:
     info = machine_info()
     print(f"machine: {machine_line(info)}")
     work = Path(tempfile.mkdtemp(prefix="amphi_bench_latency_"))
-    runs, loads = [], []
-    for r in range(args.repeats):
+    runs, loads, rule_runs = [], [], []
+    for r in range(args.repeats + args.rule_runs):
+        redrive = r < args.repeats
         loads.append(round(wait_for_quiet(args.max_load, args.wait_s, args.max_busy), 2))
-        runs.append(one_run(args.rate, args.duration, work))
-        d = runs[-1]["delivery"]
-        print(f"  run {r + 1}: {len(d)} events, delivery p50 {percentile(d, 50):.3f} ms p99 {percentile(d, 99):.3f} ms"
-              f" (load {loads[-1]:.2f})", file=sys.stderr)
+        got = one_run(args.rate, args.duration, work, redrive)
+        (runs if redrive else rule_runs).append(got)
+        a = got["applied"]
+        print(f"  run {r + 1} ({'re-drive' if redrive else 'next-sample rule'}): {len(a)} events, applied p50 "
+              f"{percentile(a, 50):.3f} ms p99 {percentile(a, 99):.3f} ms, delivery p50 "
+              f"{percentile(got['delivery'], 50):.3f} ms (load {loads[-1]:.2f})", file=sys.stderr)
     rows = []
-    for metric, target in (("delivery", True), ("applied", False)):
-        per_run = [run[metric] for run in runs]
+    for metric, group, name, target in (("applied", runs, "applied", True), ("delivery", runs, "delivery", False),
+                                        ("applied", rule_runs, "applied, next-sample rule", False)):
+        if not group:
+            continue
+        per_run = [run[metric] for run in group]
         p50s = [percentile(v, 50) for v in per_run]
-        best = min(range(len(runs)), key=lambda i: p50s[i])
+        best = min(range(len(group)), key=lambda i: p50s[i])
         v = per_run[best]
-        row = {"metric": f"{metric} (best run)", "events": len(v), "p50_ms": percentile(v, 50),
+        row = {"metric": f"{name} (best run)", "events": len(v), "p50_ms": percentile(v, 50),
                "p90_ms": percentile(v, 90), "p99_ms": percentile(v, 99), "max_ms": max(v),
-               "runs": len(runs), "load": f"{min(loads):.2f}-{max(loads):.2f}", "loads": loads,
+               "runs": len(group), "load": f"{min(loads):.2f}-{max(loads):.2f}", "loads": loads,
                "p50_per_run_ms": p50s, "p99_per_run_ms": [percentile(x, 99) for x in per_run],
                "p50_median_ms": median(p50s), "p99_median_ms": median([percentile(x, 99) for x in per_run]),
-               "published": [run["published"] for run in runs], "received": [run["received"] for run in runs]}
+               "published": [run["published"] for run in group], "received": [run["received"] for run in group],
+               "redriven": [run["redriven"] for run in group]}
         if target:
             row["target"] = f"p50 <= {TARGET_P50_MS:g}, p99 <= {TARGET_P99_MS:g}"
             row["met"] = row["p50_ms"] <= TARGET_P50_MS and row["p99_ms"] <= TARGET_P99_MS
         else:
-            row["target"], row["met"] = f"~ one period ({1e3 / args.rate:g} ms)", None
+            row["target"], row["met"] = "-", None
         rows.append(row)
     print(format_table(rows, COLUMNS))
     print("\nmarkdown:\n" + markdown_table(rows, COLUMNS))

@@ -143,6 +143,7 @@ class FleetController:
         self._all_true = np.ones(len(self.sensed), dtype=bool)
         self._all_true.flags.writeable = False
         self._lookup: _PairLookup | None = None
+        self._last_apf: NDArray[np.float64] | None = None  # u^a of the last sample (B, 3)
         self._init_feedforward()
 
     def _init_feedforward(self) -> None:
@@ -191,8 +192,21 @@ class FleetController:
         self.target_edges = np.array(target_edges, dtype=float)
 
     def receive_event(self, edge: int, value: NDArray[np.float64]) -> None:
-        """An event for an edge headed here, sensed elsewhere; applied at the next sample."""
+        """An event for an edge headed here, sensed elsewhere; applied at the next sample (or by ``redrive``)."""
         self._pending[int(edge)] = np.asarray(value, dtype=float)
+
+    def redrive(self) -> NDArray[np.float64] | None:
+        """Apply the received events now and return the new command (B, 3), world frame, m/s — the command of the
+        last sample with the new Δê and that sample's APF term; None before the first sample or with nothing
+        received. For a realtime robot that re-drives its thrusters when a remote event arrives instead of at its
+        next sample (the paper's u changes at the event); the next ``step`` then starts with nothing pending.
+        """
+        if self._last_apf is None or not self._pending:
+            return None
+        if self.feedforward is not None:
+            self._updated[:] = False
+        self._apply_pending()
+        return self._command(self._last_apf)
 
     def step(self, k: int, rel: NDArray[np.float64], valid: NDArray[np.bool_]) -> StepOutput:
         """Run sample k. ``rel`` (B, n, 3): measured p_j - p_i in the world frame for each of the
@@ -253,20 +267,28 @@ class FleetController:
         ff = self.feedforward is not None
         if ff:
             self._updated[:] = False
-        for edge, value in self._pending.items():
-            self.delta_hat[edge] = value
-            if ff:
-                self._updated[self._head_slot[edge]] = True
-        self._pending.clear()
+        self._apply_pending()
         if self.order == "table1":
-            u = self._command(apf())
+            u = self._command(self._apf_now(apf))
             fired, values, missing = self._sense(k, m_head, m_tail, v_head, v_tail)
         else:
             fired, values, missing = self._sense(k, m_head, m_tail, v_head, v_tail)
-            u = self._command(apf())
+            u = self._command(self._apf_now(apf))
         if ff:
             self._dead_reckoning = self._dead_reckoning + self.dt * u
         return StepOutput(u, fired, values, missing)
+
+    def _apply_pending(self) -> None:
+        """Δê_l of the headed edges takes the events received from other sensors (in arrival order)."""
+        for edge, value in self._pending.items():
+            self.delta_hat[edge] = value
+            if self.feedforward is not None:
+                self._updated[self._head_slot[edge]] = True
+        self._pending.clear()
+
+    def _apf_now(self, apf: Callable[[], NDArray[np.float64]]) -> NDArray[np.float64]:
+        self._last_apf = apf()  # kept for redrive
+        return self._last_apf
 
     def _sense(self, k: int, m_head: NDArray[np.float64], m_tail: NDArray[np.float64], v_head: NDArray[np.bool_],
                v_tail: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:

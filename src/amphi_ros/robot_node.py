@@ -10,7 +10,9 @@ Each stereo cloud (stamp t_k) runs sample k = round((t_k - t0)/dt): fired events
 stamped t_k. A sample whose cloud never arrives is not computed: the last command and the last event values
 stay in force (zero-order hold by the thrusters or the sim) and the sample is counted as held. A cloud for a
 sample already run (late, duplicate) is rejected as stale. A robot missing from a cloud leaves its edges at
-their last event value (counted as held edge samples). Rejected inputs never reach the controller.
+their last event value (counted as held edge samples). Rejected inputs never reach the controller. In realtime a
+remote event re-drives the thrusters when it arrives (``redrive_on_event``); lockstep applies it at the next
+sample, as the batch engine does.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from rclpy.node import Node
@@ -104,6 +107,7 @@ class RobotNode(Node):
         drop_events = float(self.declare_parameter("drop_events", 0.0).value)
         drop_seed = int(self.declare_parameter("drop_seed", 0).value)
         resend_s = float(self.declare_parameter("event_resend_s", 0.0).value)
+        redrive = bool(self.declare_parameter("redrive_on_event", True).value)
         if not resend_s >= 0.0:
             raise ScenarioError("event_resend_s", f"must be >= 0 (0 = off), got {resend_s:g}")
         if scenario is None:
@@ -149,6 +153,9 @@ class RobotNode(Node):
         self._rigs = rigs_for(sc, sc.robots[self.index].type) if sc.sensing == "stereo" else ()
         self._drops = DropModel(drop_measurements, drop_events, drop_seed, rid)
         self._resend_samples = max(1, round(resend_s / sc.dt)) if resend_s > 0.0 else 0
+        # realtime: a remote event re-drives the thrusters when it arrives, not at the next sample (lockstep keeps
+        # the batch engine's rule, applied at the next sample, so runs stay bit-identical)
+        self._redrive = redrive and not lockstep
 
         self._rejects = RejectCounter()
         # Subscriptions first, in this order: a wake-up that finds several ready runs them in creation order,
@@ -210,6 +217,7 @@ class RobotNode(Node):
         self._dropped_measurements = 0
         self._dropped_events = 0
         self._resent = 0
+        self._redrives = 0
         self._duplicate_events = 0
         self._recovered = 0
         self._ticks = 0
@@ -292,6 +300,15 @@ class RobotNode(Node):
                 self._late_remote += 1  # should have applied at sample k + 1, which already ran
         self.controller.receive_event(edge, value)
         self._remote_pending = True
+        if self._redrive and self._state == RUNNING:
+            self._redrive_now()
+
+    def _redrive_now(self) -> None:
+        """Realtime: the command of the last sample again, with the remote events just received (re-drive)."""
+        u = self.controller.redrive()  # None before this process's first sample
+        if u is not None:
+            self._publish_cmd(self._cmd_msg.header.stamp, command_to_body(u, self._yaw)[0])
+            self._redrives += 1
 
     def _release_deferred(self, k: int) -> None:
         """Hand the controller the remote events of samples before k, in arrival order (they apply at k)."""
@@ -371,6 +388,9 @@ class RobotNode(Node):
         if self._remote_pending or self._headed_local[out.fired].any():
             self._updates += 1
         self._remote_pending = False
+        if self._redrive and self._deferred:  # events of this sample that came before it: re-drive with them now
+            self._release_deferred(k + 1)
+            self._redrive_now()
         if k == self._samples - 1:
             self._finish()
 
@@ -409,6 +429,10 @@ class RobotNode(Node):
         self._events_sent += len(fired)
         if self._resend_samples:
             self._resend(fired)
+        self._publish_cmd(stamp, cmd)
+
+    def _publish_cmd(self, stamp: Time, cmd: np.ndarray) -> None:
+        """``cmd_vel`` = ``cmd`` (body frame, m/s) stamped ``stamp`` (a sample's time; a re-drive repeats it)."""
         c = self._cmd_msg
         c.header.stamp = stamp
         lin = c.twist.linear
@@ -476,7 +500,7 @@ class RobotNode(Node):
             "late_remote_events": self._late_remote, "reshapes": self._reshapes, "measurement_age_s": age,
             "rejected": self._rejects.total, "first_sample": self._first_k,
             "dropped_measurements": self._dropped_measurements, "dropped_events": self._dropped_events,
-            "resent_events": self._resent, "duplicate_events": self._duplicate_events,
+            "resent_events": self._resent, "redrives": self._redrives, "duplicate_events": self._duplicate_events,
             "recovered_events": self._recovered,
         }
         if self._phase_samples:  # mean CPU microseconds per computed sample

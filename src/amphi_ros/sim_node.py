@@ -313,11 +313,11 @@ class SimNode(Node):
                 self._integrate()
             return
         kc = sample_index(stamp_ns, self._t0_ns or 0, self.scenario.dt)
-        if reason is None:
-            reason = STALE if kc <= self._newest_k[b] else FUTURE if kc > self._k else None
+        if reason is None:  # a second command for the newest sample replaces it (a robot re-driven by an event)
+            reason = STALE if kc < self._newest_k[b] else FUTURE if kc > self._k else None
         if not self._rejects.ok(reason):
             return
-        if kc < self._k:
+        if kc < self._k and kc > self._newest_k[b]:
             self._late[b] += 1  # its sample was already integrated (with the previous command held)
         self._cmd[b] = lin
         self._newest_k[b] = kc

@@ -87,3 +87,35 @@ def test_engine_is_the_batch_controller() -> None:
     yaw = sc.yaws()[sc.controlled]
     rel_body, valid = sensing.measure(sc.initial_positions())
     assert np.array_equal(result.commands[0], ctrl.step(0, measurements_to_world(rel_body, yaw), valid).u)
+
+
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_redrive_gives_the_next_samples_command_at_once(feedforward: bool) -> None:
+    """A realtime head re-driven by a remote event gets the command its next sample would compute from the same
+    measurement (order table1: command before the trigger check, so the check cannot interfere), and that next
+    step finds nothing pending."""
+    sets: dict[str, object] = {"order": "table1", "edges[1].sensed_by": 1}  # edge 3 <- 2, sensed by robot 1
+    if feedforward:
+        sets["feedforward"] = {"mode": "all", "tau": 0.5}
+    sc = load_scenario(CONFIG / "paper_fig8.yaml", sets)
+    head = sc.index(3)
+    yaw = sc.yaws()[[head]]
+    rel_body, valid = SensingModel(sc).measure(sc.initial_positions())
+    b = sc.controlled.index(head)
+    rel = measurements_to_world(rel_body[b:b + 1], yaw)
+    now, later = make_controller(sc, [head]), make_controller(sc, [head])
+    assert now.redrive() is None  # before its first sample
+    for ctrl in (now, later):
+        ctrl.step(0, rel, valid[b:b + 1])
+    assert now.redrive() is None  # nothing received
+    value = np.array([0.05, -0.02, 0.0])
+    for ctrl in (now, later):
+        ctrl.receive_event(1, value)
+    u_now = now.redrive()
+    assert u_now is not None
+    u_later = later.step(1, rel, valid[b:b + 1]).u
+    np.testing.assert_array_equal(u_now, u_later)
+    assert not now._pending and now.delta_hat[1].tolist() == value.tolist()
+    u_step = now.step(1, rel, valid[b:b + 1]).u
+    if not feedforward:  # the feed-forward estimate moves with a second measurement
+        np.testing.assert_array_equal(u_step, u_later)

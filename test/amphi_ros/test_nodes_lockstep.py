@@ -104,7 +104,8 @@ def orchestrator_node(domain_id: int) -> Iterator[tuple[Node, SingleThreadedExec
 
 def run_lockstep(sc: Scenario, scenario_file: Path, run_dir: Path, profile_dir: Path | None = None,
                  mode: str = "lockstep", sim_params: dict[str, object] | None = None,
-                 observed: dict[str, Observed] | None = None, realtime_factor: float = 1.0
+                 observed: dict[str, Observed] | None = None, realtime_factor: float = 1.0,
+                 robot_params: dict[str, object] | None = None
                  ) -> tuple[dict[str, float], dict[str, dict[str, str]]]:
     """Run the scenario as processes; returns timings and every node's last diagnostics values.
 
@@ -124,7 +125,8 @@ def run_lockstep(sc: Scenario, scenario_file: Path, run_dir: Path, profile_dir: 
         rid = sc.ids[i]
         name = f"/{topics.robot_name(rid)}/robot"
         params = write_params(run_dir / "params" / f"robot{rid}.yaml", name,
-                              node_params(scenario_file, rid, mode, run_dir, realtime_factor))
+                              {**node_params(scenario_file, rid, mode, run_dir, realtime_factor),
+                               **(robot_params or {})})
         cmds[name] = ["-m", "amphi_ros.robot_node", "--ros-args", "--params-file", str(params),
                       "-r", f"__ns:=/{topics.robot_name(rid)}"]
     procs: dict[str, subprocess.Popen[bytes]] = {}
@@ -245,6 +247,33 @@ def test_lockstep_variants_equal_batch(tmp_path: Path, base: str, overrides: dic
     _, diagnostics = run_lockstep(sc, path, tmp_path)
     assert_clean(diagnostics)
     assert_equals_batch(sc, tmp_path)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("redrive", [True, False])
+def test_realtime_remote_event_redrives_the_head(tmp_path: Path, redrive: bool) -> None:
+    """Realtime at 1x (every node on the system clock, t0 = the system time at the start) with edge 3 <- 2 sensed
+    by robot 1: the head re-drives its thrusters on each remote event (the sim takes the second command of a sample
+    as a replacement: nothing rejected); with ``redrive_on_event`` off it waits for its next sample. Both converge
+    like the batch engine."""
+    src = load_scenario(CONFIG / "paper_fig8.yaml", {"edges[1].sensed_by": 1, "duration": 12.0})
+    scenario_file = tmp_path / "remote.yaml"
+    scenario_file.write_text(yaml.safe_dump(src.raw, sort_keys=False))
+    sc = load_scenario(scenario_file)
+    _, diagnostics = run_lockstep(sc, scenario_file, tmp_path / "run", mode="realtime",
+                                  robot_params={"redrive_on_event": redrive})
+    ros = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert ros["extra"]["events_complete"] is True and ros["extra"]["rejected_inputs"] == {}
+    head = diagnostics["/robot3/robot"]
+    assert all(int(v["rejected"]) == 0 for v in diagnostics.values()), diagnostics
+    remote = next(e["events"] for e in ros["edges"] if e["edge"] == "3<-2")
+    if redrive:
+        assert 1 <= int(head["redrives"]) <= remote  # at most one per remote event (all but the latched first)
+    else:
+        assert int(head["redrives"]) == 0
+    batch = {e.edge: e.final_error_m for e in run_batch(sc).summary.edges}
+    for e in ros["edges"]:
+        assert abs(e["final_error_m"] - batch[e["edge"]]) < 0.02, (e, batch)
 
 
 @pytest.mark.timeout(300)
