@@ -31,6 +31,10 @@ from rclpy.subscription import Subscription
 from amphi_msgs_py.validate import FOREIGN_PUBLISHER, RejectCounter
 
 UNKNOWN_NAME = "_NODE_NAME_UNKNOWN_"  # what the graph shows until a participant's ROS discovery info arrives
+# Event messages kept while their publisher is unidentified: the 10 latched ones (event QoS depth) of a restart plus
+# the live ones until the graph names the publisher, which can take a second on a loaded machine (with 10 the
+# live events pushed the latched ones out; the head then got only newer values, late).
+EVENT_HOLD = 64
 
 
 def endpoint_node(namespace: str, name: str) -> str:

@@ -64,7 +64,7 @@ from amphi_msgs_py.validate import (
     check_visible,
 )
 from amphi_ros.faults import DropModel
-from amphi_ros.guard import GuardRotation, PublisherGuard, intruder_report
+from amphi_ros.guard import EVENT_HOLD, GuardRotation, PublisherGuard, intruder_report
 from amphi_ros.params import MODES
 from amphi_ros.runtime import NODE_OPTIONS, publisher, run_node, subscription, wall_timer
 from amphi_sim.engine import make_controller
@@ -181,7 +181,7 @@ class RobotNode(Node):
         if check_publishers:
             for (edge, sensor), sub in zip(self._sensor_frame.items(), self._remote_subs, strict=True):
                 self._event_guard[edge] = PublisherGuard(self, sub, [f"/{sensor}/{NODE_NAME}"], self._rejects,
-                                                         partial(self._accept_event, edge), hold=10)
+                                                         partial(self._accept_event, edge), hold=EVENT_HOLD)
             names = [n.strip() for n in stereo_publishers.split(",") if n.strip()]
             if names:
                 self._cloud_guard = PublisherGuard(self, self._cloud_sub, names, self._rejects, self._accept_cloud)

@@ -53,7 +53,7 @@ from amphi_msgs_py.validate import (
     check_frame,
     check_vector,
 )
-from amphi_ros.guard import GuardRotation, PublisherGuard, intruder_report
+from amphi_ros.guard import EVENT_HOLD, GuardRotation, PublisherGuard, intruder_report
 from amphi_ros.params import MODES, start_time_ns
 from amphi_ros.runtime import NODE_OPTIONS, publisher, run_node, subscription, wall_timer
 from amphi_sim.engine import schedule_sample, summarize_run
@@ -178,7 +178,7 @@ class SimNode(Node):
             self._cmd_guards = [PublisherGuard(self, sub, [robot_node[b]], self._rejects, partial(self._accept_cmd, b))
                                 for b, sub in enumerate(self._cmd_subs)]
             self._event_guards = [PublisherGuard(self, sub, [f"/{self._edge_sensor_name[edge]}/robot"], self._rejects,
-                                                 partial(self._accept_event, edge), hold=10)
+                                                 partial(self._accept_event, edge), hold=EVENT_HOLD)
                                   for edge, sub in enumerate(self._event_subs)]
         self._pub_guards = [*self._cmd_guards, *self._event_guards]
         self._guard_rotation = GuardRotation(self._pub_guards)
