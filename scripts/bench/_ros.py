@@ -81,26 +81,16 @@ def amphi_cmd(scenario: str | Path, run_dir: Path, *extra: str) -> list[str]:
 
 
 def child_pids(run_dir: Path) -> dict[str, int]:
-    try:
-        return json.loads((run_dir / "pids.json").read_text())["children"]
-    except (OSError, ValueError, KeyError):
-        return {}
+    from amphi_cli.orchestrator import read_child_pids
 
-
-def alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+    return read_child_pids(run_dir)
 
 
 def kill_leftovers(run_dir: Path) -> None:
     """SIGKILL every child of the run still alive (the orchestrator normally stopped them), by PID."""
-    for pid in child_pids(run_dir).values():
-        if alive(pid):
-            with suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
+    from amphi_cli.orchestrator import kill_children
+
+    kill_children(run_dir)
 
 
 def stop_process(proc: subprocess.Popen[Any], grace_s: float = 10.0) -> None:

@@ -488,6 +488,35 @@ def remove_stale_shm(candidates: Iterable[str], dead_pids: Iterable[int]) -> lis
     return removed
 
 
+def read_child_pids(run_dir: str | Path) -> dict[str, int]:
+    """The children of a run from its ``pids.json`` ({} while there is none): child name -> PID."""
+    try:
+        return json.loads((Path(run_dir) / "pids.json").read_text())["children"]
+    except (OSError, ValueError, KeyError):
+        return {}
+
+
+def process_running(pid: int) -> bool:
+    """A live process with this PID that is not a zombie (``/proc/<pid>/stat`` state)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def kill_children(run_dir: str | Path) -> list[int]:
+    """Last-resort cleanup for tests and scripts: SIGKILL every child of the run still running, by PID (the
+    orchestrator normally stops them itself). Returns the PIDs killed."""
+    killed = []
+    for pid in read_child_pids(run_dir).values():
+        if process_running(pid):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+    return killed
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

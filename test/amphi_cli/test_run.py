@@ -48,20 +48,8 @@ def domain() -> int:
     return orchestrator.pick_domain_id()
 
 
-def child_pids(run_dir: Path) -> dict[str, int]:
-    try:
-        return json.loads((run_dir / "pids.json").read_text())["children"]
-    except (OSError, ValueError, KeyError):
-        return {}
-
-
-def alive(pid: int) -> bool:
-    """A running (not zombie) process with this PID."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+child_pids = orchestrator.read_child_pids
+alive = orchestrator.process_running
 
 
 def kill_all(run_dir: Path, proc: subprocess.Popen[bytes] | None) -> None:
@@ -71,10 +59,7 @@ def kill_all(run_dir: Path, proc: subprocess.Popen[bytes] | None) -> None:
             proc.kill()
         with suppress(subprocess.TimeoutExpired):
             proc.wait(timeout=10)
-    for pid in child_pids(run_dir).values():
-        if alive(pid):
-            with suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
+    orchestrator.kill_children(run_dir)
 
 
 def wait_for(cond, timeout: float, what: str, proc: subprocess.Popen[bytes] | None = None,

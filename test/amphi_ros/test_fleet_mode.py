@@ -11,10 +11,8 @@ from __future__ import annotations
 import json
 import os
 import random
-import signal
 import subprocess
 import sys
-from contextlib import suppress
 from pathlib import Path
 
 import numpy as np
@@ -43,27 +41,9 @@ def env() -> dict[str, str]:
     return e
 
 
-def child_pids(run_dir: Path) -> dict[str, int]:
-    try:
-        return json.loads((run_dir / "pids.json").read_text())["children"]
-    except (OSError, ValueError, KeyError):
-        return {}
-
-
-def alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
-
-
-def kill_children(run_dir: Path) -> None:
-    """Last-resort cleanup: SIGKILL every child of the run that is still alive, by PID."""
-    for pid in child_pids(run_dir).values():
-        if alive(pid):
-            with suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
+child_pids = orchestrator.read_child_pids
+alive = orchestrator.process_running
+kill_children = orchestrator.kill_children
 
 
 def amphi_run(tmp_path: Path, scenario: str, *extra: str) -> tuple[subprocess.CompletedProcess[str], Path, Path]:
