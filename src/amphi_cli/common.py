@@ -63,3 +63,12 @@ def progress(done: int, total: int, started: float, what: str = "") -> None:
     if done == total:
         sys.stderr.write("\n")
     sys.stderr.flush()
+
+
+def process_running(pid: int) -> bool:
+    """A live process with this PID that is not a zombie (``/proc/<pid>/stat`` state)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"

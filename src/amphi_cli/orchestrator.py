@@ -48,7 +48,7 @@ from typing import IO, Any
 
 import yaml
 
-from amphi_cli.common import CliError, load
+from amphi_cli.common import CliError, load, process_running
 from amphi_formation.metrics import RunSummary, format_table
 from amphi_formation.scenario import Scenario, ScenarioError, require_gamma_ok
 from amphi_ros.params import MODES, node_params, start_time_ns, write_params
@@ -494,15 +494,6 @@ def read_child_pids(run_dir: str | Path) -> dict[str, int]:
         return json.loads((Path(run_dir) / "pids.json").read_text())["children"]
     except (OSError, ValueError, KeyError):
         return {}
-
-
-def process_running(pid: int) -> bool:
-    """A live process with this PID that is not a zombie (``/proc/<pid>/stat`` state)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def kill_children(run_dir: str | Path) -> list[int]:

@@ -242,19 +242,9 @@ def points_to_cloud(
     return fill_cloud(msg, stamp_ns, frame_id, ids, xyz)
 
 
-def fill_cloud(
-    msg: PointCloud2,
-    stamp_ns: SupportsIndex,
-    frame_id: str,
-    ids: npt.ArrayLike,
-    xyz: npt.ArrayLike,
-) -> PointCloud2:
-    """:func:`points_to_cloud` into ``msg``, a cloud that function built (its fields are kept); returns ``msg``.
-
-    For a publisher that sends a cloud every sample: one message is reused, so a sample costs no PointField and
-    message constructors (rclpy serializes in ``publish``: the message may be filled again right after it). The sim
-    goes one step further and writes the same bytes directly (``amphi_msgs_py.rawcdr.encode_cloud``).
-    """
+def cloud_rows(ids: npt.ArrayLike, xyz: npt.ArrayLike) -> np.ndarray:
+    """The points of a stereo cloud as its data rows (k,) in the wire layout (``CLOUD_FIELDS``, ``CLOUD_POINT_STEP``
+    bytes each); ``ids`` (k,) uint32-range integers, ``xyz`` (k, 3) metres. ValueError names what is wrong."""
     ids_a = np.asarray(ids)
     xyz_a = np.asarray(xyz, dtype=np.float64)
     if ids_a.ndim != 1:
@@ -269,12 +259,35 @@ def fill_cloud(
     arr = np.zeros(k, dtype=_CLOUD_DTYPE)
     arr["x"], arr["y"], arr["z"] = xyz_a[:, 0], xyz_a[:, 1], xyz_a[:, 2]
     arr["id"] = ids_a
+    return arr
+
+
+def rows_dense(rows: np.ndarray) -> bool:
+    """A cloud's ``is_dense``: every coordinate of its rows (:func:`cloud_rows`) finite."""
+    return bool(np.isfinite(rows["x"]).all() and np.isfinite(rows["y"]).all() and np.isfinite(rows["z"]).all())
+
+
+def fill_cloud(
+    msg: PointCloud2,
+    stamp_ns: SupportsIndex,
+    frame_id: str,
+    ids: npt.ArrayLike,
+    xyz: npt.ArrayLike,
+) -> PointCloud2:
+    """:func:`points_to_cloud` into ``msg``, a cloud that function built (its fields are kept); returns ``msg``.
+
+    For a publisher that sends a cloud every sample: one message is reused, so a sample costs no PointField and
+    message constructors (rclpy serializes in ``publish``: the message may be filled again right after it). The sim
+    goes one step further and writes the same bytes directly (``amphi_msgs_py.rawcdr.encode_cloud``).
+    """
+    arr = cloud_rows(ids, xyz)
+    k = len(arr)
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.header.frame_id = frame_id
     msg.height, msg.width = 1, k
     msg.row_step = CLOUD_POINT_STEP * k
     msg.data = arr.tobytes()
-    msg.is_dense = bool(np.isfinite(xyz_a).all())
+    msg.is_dense = rows_dense(arr)
     return msg
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 import struct
 from typing import Any, NamedTuple
 
-import numpy as np
 import numpy.typing as npt
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
@@ -28,7 +27,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 
-from amphi_msgs_py.convert import CLOUD_FIELDS, CLOUD_POINT_STEP, NS_PER_S
+from amphi_msgs_py.convert import CLOUD_FIELDS, CLOUD_POINT_STEP, NS_PER_S, cloud_rows, rows_dense
 
 CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: plain CDR, little endian (then 2 bytes of options)
 _HEAD = struct.Struct("<iII")  # stamp.sec, stamp.nanosec, frame_id length (with its NUL)
@@ -234,27 +233,14 @@ def _fields_cdr() -> bytes:
 
 
 _CLOUD_FIELDS_CDR = _fields_cdr()  # 4-aligned in length: the fields block of every cloud points_to_cloud writes
-_CLOUD_ROW = np.dtype([("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("id", "<u4"), ("pad", "<u4")])
 
 
 def encode_cloud(stamp_ns: int, frame_id: str, ids: npt.ArrayLike, xyz: npt.ArrayLike) -> bytes:
     """The bytes of :func:`amphi_msgs_py.convert.points_to_cloud` (same checks, same layout, bit-exact values)."""
-    ids_a = np.asarray(ids)
-    xyz_a = np.asarray(xyz, dtype=np.float64)
-    if ids_a.ndim != 1:
-        raise ValueError(f"ids must have shape (k,), got {ids_a.shape}")
-    k = ids_a.shape[0]
-    if xyz_a.shape != (k, 3):
-        raise ValueError(f"xyz must have shape ({k}, 3) to match ids, got {xyz_a.shape}")
-    if k and not np.issubdtype(ids_a.dtype, np.integer):
-        raise ValueError(f"ids must be integers, got dtype {ids_a.dtype}")
-    if k and (ids_a.min() < 0 or ids_a.max() > 2**32 - 1):
-        raise ValueError("ids must fit uint32")
-    rows = np.zeros(k, dtype=_CLOUD_ROW)
-    rows["x"], rows["y"], rows["z"] = xyz_a[:, 0], xyz_a[:, 1], xyz_a[:, 2]
-    rows["id"] = ids_a
+    rows = cloud_rows(ids, xyz)
+    k = len(rows)
     head = _pad(_encode_head(stamp_ns, frame_id), 4)
     size = CLOUD_POINT_STEP * k
     return b"".join((head, _U32x2.pack(1, k), _CLOUD_FIELDS_CDR, b"\x00\x00\x00\x00",  # is_bigendian + pad
                      struct.pack("<III", CLOUD_POINT_STEP, size, size), rows.tobytes(),
-                     b"\x01" if bool(np.isfinite(xyz_a).all()) else b"\x00"))
+                     b"\x01" if rows_dense(rows) else b"\x00"))

@@ -241,8 +241,6 @@ RESHAPE_AND_REMOTE = {
     pytest.param("paper_fig8.yaml", RESHAPE_AND_REMOTE, id="reshape-and-remote-event"),
 ])
 def test_lockstep_variants_equal_batch(tmp_path: Path, base: str, overrides: dict[str, object]) -> None:
-    if not (CONFIG / base).exists():
-        pytest.skip(f"{base} not in config/")
     sc, path = scenario_variant(tmp_path, base, overrides)
     _, diagnostics = run_lockstep(sc, path, tmp_path)
     assert_clean(diagnostics)

@@ -337,16 +337,9 @@ def test_amphi_record_discovers_topics_from_the_graph(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------------- amphi run --record
 
 
-def _run_has_record() -> bool:
-    help_text = amphi("run", "--help", timeout=30).stdout
-    return "--record" in help_text
-
-
 @pytest.mark.timeout(240)
 def test_amphi_run_record_then_report(tmp_path: Path) -> None:
     """``amphi run paper_tuned --record BAG`` then ``amphi report BAG``: the same table, the same summary."""
-    if not _run_has_record():
-        pytest.skip("amphi run has no --record option yet (the orchestrator starts amphi_ros.recorder_node)")
     bag = tmp_path / "bag"
     run = amphi("run", str(SCENARIO), "--record", str(bag), "--run-dir", str(tmp_path / "run"),
                 "--json", str(tmp_path / "run.json"), "--domain-id", str(random.randint(100, 230)), timeout=200)

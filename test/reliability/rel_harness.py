@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from amphi_cli.common import process_running
+
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config"
 READY_WAIT_S = 60.0
@@ -52,13 +54,7 @@ def amphi(*args: str) -> list[str]:
     return [sys.executable, "-m", "amphi_cli.main", *args]
 
 
-def alive(pid: int) -> bool:
-    """A running (not zombie) process with this PID."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+alive = process_running  # a running (not zombie) process with this PID
 
 
 def kill_pid(pid: int) -> None:

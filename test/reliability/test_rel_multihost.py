@@ -21,6 +21,7 @@ import subprocess
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -87,16 +88,18 @@ def link_bytes(ns: str, dev: str) -> int:
     return int(info["rx"]["bytes"]) + int(info["tx"]["bytes"])
 
 
-@pytest.mark.timeout(90)
-def test_paper_fig8_across_network_namespaces(tmp_path: Path, record_property: pytest.RecordProperty) -> None:
-    reason = netns_unavailable()
-    if reason:
-        pytest.skip(f"network namespaces unavailable: {reason}")
+def run_across_namespaces(tmp_path: Path, netem_loss: str | None = None) -> tuple[dict[str, Any], dict[str, int]]:
+    """paper_fig8 in lockstep with the sim and each robot in a namespace of its own (``netem_loss``: e.g. "10%"
+    dropped on the sim's link), asserted equal to the batch engine; returns the summary and each link's bytes."""
     scenario = CONFIG / "paper_fig8.yaml"
     sc = load_scenario(scenario)
     hosts = ["sim"] + [f"robot{sc.ids[i]}" for i in sc.controlled]
     domain = free_domain()
     with lan(hosts) as net:
+        if netem_loss:
+            ns, _, dev = net["sim"]
+            subprocess.run(["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "netem", "loss",
+                            netem_loss], check=True, capture_output=True, timeout=20)
         peers = ";".join(addr for _, addr, _ in net.values())
         env = ros_env(domain, ROS_STATIC_PEERS=peers, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
         with NodeRun(scenario, tmp_path / "run", domain_id=domain, env=env,
@@ -108,21 +111,39 @@ def test_paper_fig8_across_network_namespaces(tmp_path: Path, record_property: p
     np.testing.assert_array_equal(np.load(run.run_dir / "positions.npy"), batch.positions)
     assert [e["events"] for e in summary["edges"]] == [e.events for e in batch.summary.edges]
     assert summary["extra"]["events_complete"] is True and summary["extra"]["rejected_inputs"] == {}
+    return summary, crossed
+
+
+@pytest.mark.timeout(90)
+def test_paper_fig8_across_network_namespaces(tmp_path: Path, record_property: pytest.RecordProperty) -> None:
+    reason = netns_unavailable()
+    if reason:
+        pytest.skip(f"network namespaces unavailable: {reason}")
+    summary, crossed = run_across_namespaces(tmp_path)
     # every computer's traffic went over its veth link: clouds, commands, events, discovery
     assert all(b > 100_000 for b in crossed.values()), crossed
     record_property("veth_bytes", crossed)
     record_property("sim_per_wall", summary["extra"]["sim_per_wall"])
 
 
-def test_loss_across_the_links_with_netem() -> None:
-    reason = netns_unavailable()
-    if reason:
-        pytest.skip(f"network namespaces unavailable: {reason}")
+def netem_unavailable() -> str | None:
+    """Why ``tc netem`` cannot be used here (None: it can), probed on a throw-away namespace link."""
     with lan(["a"]) as net:
         ns, _, dev = net["a"]
         r = subprocess.run(["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "netem", "loss",
                             "10%"], capture_output=True, text=True, timeout=20)
-    if r.returncode != 0:
-        pytest.skip(f"tc netem unavailable in this kernel: {r.stderr.strip() or r.returncode} (the loss study uses "
-                    "the nodes' seeded input-path loss instead: scripts/loss_study.py)")
-    pytest.skip("tc netem works here: a netem variant of the multi-host run is not written yet")
+    return None if r.returncode == 0 else (r.stderr.strip() or f"exit {r.returncode}")
+
+
+@pytest.mark.timeout(120)
+def test_loss_across_the_links_with_netem(tmp_path: Path) -> None:
+    """10 % of the sim's packets dropped on the wire: the reliable QoS re-sends, lockstep still equals the batch
+    engine bit for bit."""
+    reason = netns_unavailable()
+    if reason:
+        pytest.skip(f"network namespaces unavailable: {reason}")
+    reason = netem_unavailable()
+    if reason:
+        pytest.skip(f"tc netem unavailable in this kernel: {reason} (the loss study uses the nodes' seeded "
+                    "input-path loss instead: scripts/loss_study.py)")
+    run_across_namespaces(tmp_path, netem_loss="10%")
