@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
+import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -72,3 +76,39 @@ def process_running(pid: int) -> bool:
     except OSError:
         return False
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def stop_processes(procs: Sequence[subprocess.Popen[bytes]], grace_s: float = 3.0,
+                   step_s: float = 1.0) -> dict[int, str]:
+    """Stop child processes by their PIDs: SIGINT one at a time, each given up to ``step_s`` to leave before the
+    next is asked (DDS participants that leave at the same moment can deadlock or crash Fast DDS 2.14's teardown;
+    ``amphi run`` stops its robots the same way), then the rest of ``grace_s`` for the SIGINTed, SIGTERM (2 s),
+    SIGKILL (2 s). Returns pid -> what ended it and when (``"SIGINT after 0.4 s"``)."""
+    ended: dict[int, str] = {}
+    t0 = time.monotonic()
+
+    def note(proc: subprocess.Popen[bytes], sig: signal.Signals) -> None:
+        if proc.poll() is not None and proc.pid not in ended:
+            ended[proc.pid] = f"{sig.name} after {time.monotonic() - t0:.1f} s"
+
+    for proc in procs:
+        if proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(proc.pid, signal.SIGINT)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=step_s)
+        note(proc, signal.SIGINT)
+    for sig, grace in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        live = [proc for proc in procs if proc.poll() is None]
+        if not live:
+            break
+        if sig != signal.SIGINT:  # SIGINT was sent above
+            for proc in live:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(proc.pid, sig)
+        deadline = time.monotonic() + grace
+        for proc in live:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            note(proc, sig)
+    return ended

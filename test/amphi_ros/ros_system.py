@@ -16,7 +16,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from contextlib import suppress
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -28,6 +27,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Header
 
+from amphi_cli.common import stop_processes
 from amphi_formation.scenario import load_scenario
 from amphi_msgs_py import qos, topics
 from amphi_msgs_py.convert import start_msg
@@ -40,19 +40,6 @@ SIM = "/sim"
 
 def ros_env(domain_id: int) -> dict[str, str]:
     return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id))
-
-
-def stop_processes(procs: list[subprocess.Popen[bytes]], grace_s: float = 3.0) -> None:
-    """SIGINT, then SIGTERM, then SIGKILL, each process by its PID."""
-    for sig, grace in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-        alive = [p for p in procs if p.poll() is None]
-        for p in alive:
-            with suppress(ProcessLookupError):
-                os.kill(p.pid, sig)
-        deadline = time.monotonic() + grace
-        for p in alive:
-            with suppress(subprocess.TimeoutExpired):
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
 
 
 class RosSystem:

@@ -9,12 +9,11 @@ from __future__ import annotations
 import json
 import os
 import random
-import signal
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from amphi_cli.common import stop_processes
 from amphi_formation.scenario import Scenario, load_scenario
 from amphi_msgs_py import qos, topics
 from amphi_msgs_py.convert import start_msg
@@ -57,20 +57,8 @@ def ros_env(domain_id: int) -> dict[str, str]:
 
 
 def stop(procs: list[subprocess.Popen[bytes]]) -> dict[int, str]:
-    """SIGINT, then SIGTERM, then SIGKILL, each process by its PID; returns pid -> what ended it, and when."""
-    ended: dict[int, str] = {}
-    t0 = time.monotonic()
-    for sig, grace in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        alive = [p for p in procs if p.poll() is None]
-        for p in alive:
-            os.kill(p.pid, sig)
-        deadline = time.monotonic() + grace
-        for p in alive:
-            with suppress(subprocess.TimeoutExpired):
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
-            if p.poll() is not None:
-                ended[p.pid] = f"{sig.name} after {time.monotonic() - t0:.1f} s"
-    return ended
+    """SIGINT (one process at a time), then SIGTERM, then SIGKILL, by PID; returns pid -> what ended it, and when."""
+    return stop_processes(procs, grace_s=10.0)
 
 
 @contextmanager

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from amphi_cli.common import process_running
+from amphi_cli.common import process_running, stop_processes
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config"
@@ -64,20 +64,9 @@ def kill_pid(pid: int) -> None:
 
 
 def stop_procs(procs: Sequence[subprocess.Popen[bytes]], grace_s: float = 3.0) -> list[str]:
-    """SIGINT, then SIGTERM, then SIGKILL, each process by its PID; returns what had to be forced."""
-    forced: list[str] = []
-    for sig, grace in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-        live = [p for p in procs if p.poll() is None]
-        for p in live:
-            with suppress(ProcessLookupError):
-                os.kill(p.pid, sig)
-            if sig != signal.SIGINT:
-                forced.append(f"{p.pid}:{sig.name}")
-        deadline = time.monotonic() + grace
-        for p in live:
-            with suppress(subprocess.TimeoutExpired):
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
-    return forced
+    """SIGINT (one process at a time), then SIGTERM, then SIGKILL, by PID; returns what had to be forced."""
+    ended = stop_processes(procs, grace_s)
+    return [f"{pid}:{how.split()[0]}" for pid, how in ended.items() if not how.startswith("SIGINT")]
 
 
 def wait_for(cond: Callable[[], bool], timeout: float, what: str, fail: Callable[[str], str] = lambda s: s,
