@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import termios
 from collections.abc import Sequence
 from typing import Any
 
@@ -28,7 +29,9 @@ class SerialLink:
             self._serial: Any = serial.Serial(port, baudrate=baudrate, timeout=0, write_timeout=write_timeout_s)
         except (serial.SerialException, ValueError, OSError) as exc:
             raise LinkError(f"--port {port}: cannot open the serial port ({exc})") from None
-        self._errors: tuple[type[BaseException], ...] = (serial.SerialException, OSError)
+        # termios.error (not an OSError): pyserial's flush drains the line with tcdrain, which fails once the port
+        # is gone (a USB adapter pulled, the controller end of a pty closed)
+        self._errors: tuple[type[BaseException], ...] = (serial.SerialException, OSError, termios.error)
         self.port = port
         self.seq = 0  # the sequence number of the next frame
         self.frames = 0
@@ -52,6 +55,8 @@ class SerialLink:
         return self.send(protocol.THRUST, protocol.thrust_payload(thrust_n, flags))
 
     def close(self) -> None:
+        """Flush what is written and close; a port that is already gone is closed without an error."""
         with contextlib.suppress(*self._errors):
             self._serial.flush()
-        self._serial.close()
+        with contextlib.suppress(*self._errors):
+            self._serial.close()
