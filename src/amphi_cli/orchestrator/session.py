@@ -212,6 +212,12 @@ def _report_summary(plan: RunPlan, opts: RunOptions, sup: Supervisor, out: IO[st
         summary.extra["intruders"] = intruders
     if main.recorder_lost is not None:
         summary.extra["recording"] = _recording_report(opts, main.recorder_lost, err)
+    elif opts.record is not None and (rec := [c for c in sup.children if c.name == RECORDER_CHILD]):
+        rc = rec[-1].proc.returncode
+        note = recorder_exit_note(opts.record, rc, _bag_closed(opts.record) if rc not in (None, 0) else True)
+        if note is not None:
+            summary.extra["recording"], line = note
+            say(err, line)
     out.write(format_table(summary) + "\n")
     out.flush()
     if opts.json_file:
@@ -270,6 +276,21 @@ def _recording_report(opts: RunOptions, lost: tuple[float, str], err: IO[str]) -
              f"{opts.record} holds the run up to about then and lacks everything after"
              + (" (repaired: readable)" if report["repaired"] else f" (repair failed: {report.get('repair_error')})"))
     return report
+
+
+def recorder_exit_note(bag: str, returncode: int | None, closed: bool) -> tuple[dict[str, Any], str] | None:
+    """After a normal end: a recorder that did not exit 0 (a ``recording`` summary entry and the line to say), None
+    when it did. ``closed``: whether the bag was closed (``_bag_closed``). Fast DDS can crash the recorder's
+    participant teardown after it closed the bag; that bag is complete."""
+    if returncode is None or returncode == 0:
+        return None
+    how = describe_status(returncode)
+    if closed:
+        return ({"complete": True, "recorder": how},
+                f"amphi run: note: the recorder exited ({how}) after it had closed the bag {bag}: the bag is complete")
+    return ({"complete": False, "recorder": how},
+            f"amphi run: warning: the recorder exited ({how}) before it closed the bag {bag}: its last split is not "
+            f"finished; `amphi bag repair {bag}` makes it readable")
 
 
 def _bag_closed(bag: str) -> bool:

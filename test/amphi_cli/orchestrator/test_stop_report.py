@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from amphi_cli.orchestrator.session import _bag_closed
+from amphi_cli.orchestrator.session import _bag_closed, recorder_exit_note
 from amphi_ros.bag import QOS_LATCHED, BagWriter, TopicSpec
 
 TOPICS = [TopicSpec("/formation/start", "std_msgs/msg/Header", QOS_LATCHED)]
@@ -34,3 +34,24 @@ def test_no_bag_or_no_metadata_does_not(tmp_path: Path) -> None:
     (tmp_path / "garbage").mkdir()
     (tmp_path / "garbage" / "metadata.yaml").write_bytes(b"\xff\x00 not yaml: [")
     assert not _bag_closed(str(tmp_path / "garbage"))
+
+
+def test_after_a_normal_end_a_recorder_that_exited_0_says_nothing() -> None:
+    assert recorder_exit_note("bag", 0, True) is None
+    assert recorder_exit_note("bag", None, True) is None
+
+
+def test_after_a_normal_end_a_recorder_crash_after_closing_is_a_note() -> None:
+    got = recorder_exit_note("run.bag", -11, closed=True)
+    assert got is not None
+    entry, line = got
+    assert entry == {"complete": True, "recorder": "killed by SIGSEGV"}
+    assert "killed by SIGSEGV" in line and "after it had closed the bag run.bag" in line and "\n" not in line
+
+
+def test_after_a_normal_end_a_recorder_gone_before_closing_is_a_warning_with_the_repair() -> None:
+    got = recorder_exit_note("run.bag", -9, closed=False)
+    assert got is not None
+    entry, line = got
+    assert entry == {"complete": False, "recorder": "killed by SIGKILL"}
+    assert line.startswith("amphi run: warning:") and "amphi bag repair run.bag" in line
