@@ -6,10 +6,11 @@ variant and with the safety filter, and what the filter costs in driving-frequen
 pixel noise, fleet_v12, the pool) with the printed APF, the continuous one, the 2r barrier and the safety filter
 (on the scenario's continuous APF), seed 0. ``seeds`` runs the noisy cases over ``--seeds`` seeds (0, 1, ...).
 ``tune`` compares filter parameters on seeds 100.. (the defaults were chosen there, the other parts report on seeds
-0..). Writes docs/study/safety.json (the runs; parts not run keep their stored runs) and docs/study/safety.md (the
-tables of every stored part); a progress bar goes to stderr.
+0..); ``select`` compares turn rates and track memories of the noisy look-ahead case on seeds 100.. (where its
+``selected`` case was chosen). Writes docs/study/safety.json (the runs; parts not run keep their stored runs) and
+docs/study/safety.md (the tables of every stored part); a progress bar goes to stderr.
 
-    .venv/bin/python scripts/study_safety.py                     # table + seeds (20) + tune (10 seeds), 2 workers
+    .venv/bin/python scripts/study_safety.py                     # table + seeds (20) + tune (10) + select (100)
     .venv/bin/python scripts/study_safety.py table --workers 2
 """
 
@@ -46,10 +47,17 @@ CASES = [("crossing, 8-eye, ideal", "crossing.yaml", False),
          ("crossing, 2-eye, noise-free, look-ahead", "crossing_eye2.yaml?look", True),
          ("crossing, 2-eye, pixel noise", "crossing_eye2_noisy.yaml", True),
          ("crossing, 2-eye, pixel noise, look-ahead", "crossing_eye2_noisy.yaml?look", True),
+         ("crossing, 2-eye, pixel noise, look-ahead, selected", "crossing_eye2_noisy.yaml?look_selected", True),
          ("fleet_v12", "fleet_v12.yaml", False),
          ("pool", "pool.yaml", False)]
-PRESETS: dict[str, dict[str, Any]] = {"look": {"heading.control": True, "heading.look_ahead": True}}
-NOISY = ["crossing_eye2_noisy.yaml", "crossing_eye2_noisy.yaml?look", "fleet_v12.yaml", "pool.yaml"]
+LOOK = {"heading.control": True, "heading.look_ahead": True}
+# "selected": the look-ahead case with the turn rate, the filter's memory and the lost-edge rule chosen on seeds
+# 100-199 (the ``select`` part; seeds 0-19 report): a 2 rad/s turn is within the X-layout jets' reach
+# (docs/thrusters.md, "ahead + turn"), a track kept 4 s, and an edge out of view for one sample taken as lost
+SELECTED = {"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 1}
+PRESETS: dict[str, dict[str, Any]] = {"look": LOOK, "look_selected": {**LOOK, **SELECTED}}
+NOISY = ["crossing_eye2_noisy.yaml", "crossing_eye2_noisy.yaml?look", "crossing_eye2_noisy.yaml?look_selected",
+         "fleet_v12.yaml", "pool.yaml"]
 VARIANTS: dict[str, dict[str, Any]] = {
     "printed": {"apf.variant": "printed", "safety.filter": "none"},
     "continuous": {"apf.variant": "continuous", "safety.filter": "none"},
@@ -59,6 +67,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
 TUNE = [{"safety.spread": s, "safety.gamma": g} for s in (0.0, 0.3, 0.6) for g in (1.0, 2.0, 4.0)]
 TUNE_CASES = ["crossing_eye2_noisy.yaml", "pool.yaml"]
 TUNE_SEED0 = 100
+SELECT = [{"heading.max_rate": rate, "safety.memory": memory, "lost_edges.after": 1}
+          for rate in (0.5, 1.0, 2.0) for memory in (2.0, 3.0, 4.0)]
+SELECT_CASE = "crossing_eye2_noisy.yaml?look"
 
 
 # ---- one run ----------------------------------------------------------------------------------------
@@ -209,17 +220,42 @@ def tune_part(runs: list[dict[str, Any]], seeds: int) -> list[str]:
     return lines
 
 
+SLIM_KEYS = ("scenario", "overrides", "min_distance_m", "pair", "t_s", "final_max_m", "two_r")
+
+
+def slim(run: dict[str, Any]) -> dict[str, Any]:
+    """What the ``select`` table needs of a run (900 runs: the per-pair and per-robot lists would be megabytes)."""
+    return {k: run[k] for k in SLIM_KEYS}
+
+
+def select_part(runs: list[dict[str, Any]], seeds: int) -> list[str]:
+    lines = [f"## Turn rate and memory of the noisy look-ahead case (seeds {TUNE_SEED0}–{TUNE_SEED0 + seeds - 1}, "
+             "where `selected` was chosen)", "",
+             "The filter, `lost_edges.after: 1`; contacts: seeds with a pair ≤ 2r.", "",
+             "| heading.max_rate [rad/s] | safety.memory [s] | seeds with a pair ≤ 2r | worst-seed min distance [m] | "
+             "five smallest [m] | seeds with max final ‖Δe‖ > 0.5 m |", "|---|---|---|---|---|---|"]
+    for ov in SELECT:
+        rs = [x for x in runs if all(x["overrides"].get(k) == v for k, v in ov.items())]
+        d = sorted(x["min_distance_m"] for x in rs)
+        contact = sum(x["min_distance_m"] <= x["two_r"] for x in rs)
+        lost = sum(x["final_max_m"] > 0.5 for x in rs)
+        lines.append(f"| {ov['heading.max_rate']:g} | {ov['safety.memory']:g} | {contact} of {len(rs)} | {d[0]:.3f} | "
+                     f"{', '.join(f'{x:.3f}' for x in d[:5])} | {lost} |")
+    return lines
+
+
 # ---- parts ------------------------------------------------------------------------------------------
 def main(argv: Iterable[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("parts", nargs="*", choices=("table", "seeds", "tune", "render"), default=[],
-                   help="parts to run (default: all three); render: only rewrite safety.md from safety.json")
+    p.add_argument("parts", nargs="*", choices=("table", "seeds", "tune", "select", "render"), default=[],
+                   help="parts to run (default: all four); render: only rewrite safety.md from safety.json")
     p.add_argument("--seeds", type=int, default=20, help="seeds of the noisy cases")
     p.add_argument("--tune-seeds", type=int, default=10, help="seeds of the parameter comparison")
+    p.add_argument("--select-seeds", type=int, default=100, help="seeds of the turn rate and memory selection")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--out", default=str(REPO / "docs" / "study"), help="output directory")
     args = p.parse_args(list(argv) if argv is not None else None)
-    parts = args.parts or ["table", "seeds", "tune"]
+    parts = args.parts or ["table", "seeds", "tune", "select"]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     command = ("python scripts/study_safety.py " + " ".join(sys.argv[1:] if argv is None else list(argv))).strip()
@@ -241,6 +277,10 @@ def main(argv: Iterable[str] | None = None) -> int:
         jobs = [(name, {**VARIANTS["filter"], **ov, "seed": TUNE_SEED0 + s}, views[name])
                 for name in TUNE_CASES for ov in TUNE for s in range(args.tune_seeds)]
         data["tune"] = run_all(jobs, args.workers, "tune")
+    if "select" in parts:
+        jobs = [(SELECT_CASE, {**VARIANTS["filter"], **ov, "seed": TUNE_SEED0 + s}, False)
+                for ov in SELECT for s in range(args.select_seeds)]
+        data["select"] = [slim(r) for r in run_all(jobs, args.workers, "select")]
     wall = time.monotonic() - t0
     for part in (p for p in parts if p != "render"):
         data["commands"][part] = {"command": command, "wall_s": round(wall, 1), "workers": args.workers,
@@ -263,7 +303,8 @@ def render(data: dict[str, Any]) -> str:
              "none`, the scenario's η); `filter` is the continuous APF with `safety.filter: cbf` and the default "
              "filter parameters (docs/design.md §18). Reproduce each part with the command given under it.", ""]
     for part, make in (("table", lambda r: table_part(r)), ("seeds", lambda r: seeds_part(r, _count(r))),
-                       ("tune", lambda r: tune_part(r, _count(r, TUNE_SEED0)))):
+                       ("tune", lambda r: tune_part(r, _count(r, TUNE_SEED0))),
+                       ("select", lambda r: select_part(r, _count(r, TUNE_SEED0)))):
         if part not in data:
             continue
         runs = data[part]
