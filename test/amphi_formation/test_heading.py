@@ -114,6 +114,18 @@ def test_2_eye_crossing_with_look_ahead_and_the_filter_keeps_every_pair_apart() 
     assert max(e.final_error_m for e in summary.edges) < 0.01
 
 
+def test_noisy_2_eye_crossing_with_the_selected_turn_and_memory_keeps_pairs_apart_on_a_report_seed() -> None:
+    """Under pixel noise, the study's selected setting (docs/study/safety.md, chosen on seeds 100-199) keeps every pair
+    2r apart on report seed 0 (0.446 m) and forms; with the default turn rate and memory it does not (0.239 m). It is
+    a rate, not a bound: 3 of the 100 selection seeds still come within 2r."""
+    keys = {"safety": {"filter": "cbf"}, "heading": {"control": True, "look_ahead": True}}
+    selected = {"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 1}
+    base = run_batch(load_scenario(CONFIG / "crossing_eye2_noisy.yaml", keys)).summary
+    summary = run_batch(load_scenario(CONFIG / "crossing_eye2_noisy.yaml", {**keys, **selected})).summary
+    assert base.min_distance_m <= 2 * 0.15 < summary.min_distance_m, (base.min_distance_m, summary.min_distance_m)
+    assert max(e.final_error_m for e in summary.edges) < 0.5
+
+
 def test_robots_that_see_all_around_hold_their_heading() -> None:
     t = law(eight_eye_rigs())
     assert not t.active
