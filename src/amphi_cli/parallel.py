@@ -13,16 +13,17 @@ the task carries the scenario's text (``amphi simulate --sweep`` does).
 
 from __future__ import annotations
 
-import multiprocessing
-import multiprocessing.context
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from amphi_cli.common import CliError, progress
 from amphi_formation.limits import MAX_JOBS
+
+if TYPE_CHECKING:
+    import multiprocessing.context
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -49,7 +50,10 @@ def default_jobs() -> int:
 
 
 def pool_context() -> multiprocessing.context.BaseContext:
-    # fork starts workers in milliseconds with everything imported; spawn where there is no fork
+    # fork starts workers in milliseconds with everything imported; spawn where there is no fork (multiprocessing is
+    # imported here: with its socket and pickle machinery it costs every command's start-up, and only a pool needs it)
+    import multiprocessing
+
     return multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
 
 

@@ -1,0 +1,39 @@
+"""Each command imports only what it uses (issue 18): what a fresh interpreter has loaded after the command ran."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+PROBE = """
+import contextlib, io, json, sys
+from amphi_cli.main import main
+with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+    code = main(sys.argv[1:])
+print(json.dumps({"code": code, "modules": sorted({m.split(".")[0] for m in sys.modules})}))
+"""
+HEAVY = {"scipy", "matplotlib", "cv2", "rclpy", "foxglove", "distributed", "dask", "serial", "multiprocessing"}
+
+
+def loaded_after(*argv: str) -> set[str]:
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    out = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True, cwd=REPO, env=env,
+                         timeout=120, check=True)
+    got = json.loads(out.stdout.splitlines()[-1])
+    assert got["code"] == 0, out.stderr
+    return set(got["modules"])
+
+
+def test_help_imports_neither_numpy_nor_anything_heavy() -> None:
+    loaded = loaded_after("--help")
+    assert not loaded & (HEAVY | {"numpy", "yaml", "amphi_formation", "amphi_sim"}), loaded & (HEAVY | {"numpy"})
+
+
+def test_simulate_imports_the_engine_but_no_plotting_ros_images_or_worker_pool() -> None:
+    loaded = loaded_after("simulate", "config/paper_tuned.yaml")
+    assert {"numpy", "amphi_sim", "amphi_formation"} <= loaded
+    assert not loaded & HEAVY, loaded & HEAVY
