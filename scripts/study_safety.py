@@ -53,7 +53,8 @@ CASES = [("crossing, 8-eye, ideal", "crossing.yaml", False),
 LOOK = {"heading.control": True, "heading.look_ahead": True}
 # "selected": the look-ahead case with the turn rate, the filter's memory and the lost-edge rule chosen on seeds
 # 100-199 (the ``select`` part; seeds 0-19 report): a 2 rad/s turn is within the X-layout jets' reach
-# (docs/thrusters.md, "ahead + turn"), a track kept 4 s, and an edge out of view for one sample taken as lost
+# (docs/thrusters.md, "ahead + turn"), a track kept 4 s, and an edge unmeasured for 1 s taken as lost (its formation
+# term 0 instead of a stale value, docs/design.md §17)
 SELECTED = {"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 1}
 PRESETS: dict[str, dict[str, Any]] = {"look": LOOK, "look_selected": {**LOOK, **SELECTED}}
 NOISY = ["crossing_eye2_noisy.yaml", "crossing_eye2_noisy.yaml?look", "crossing_eye2_noisy.yaml?look_selected",
