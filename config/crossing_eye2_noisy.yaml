@@ -1,9 +1,10 @@
 # crossing_eye2.yaml with the eye2 rig's pixel noise (0.5 px) and quantization (1 px): the robots each face the
 # anchor they follow (robot 5), so each sees a 90° wedge towards (0, 5) only; robots 1 and 2 never see each other.
 # The APF alone here (safety.filter: none); --set safety.filter=cbf for the safety filter (docs/study/safety.md).
-# The study's best setting for it (chosen on seeds 100-199; still 3 of those 100 seeds within 2r):
+# The study's best setting for it (chosen on seeds 100-399; still 1 of those 300 seeds within 2r, and a lower
+# driving-frequency reduction: every loss and return of the anchor is an event):
 #   --set safety.filter=cbf --set heading.control=true --set heading.look_ahead=true --set heading.max_rate=2.0
-#   --set safety.memory=4.0 --set lost_edges.after=1
+#   --set safety.memory=4.0 --set lost_edges.after=0.05
 name: crossing_eye2_noisy
 description: "The crossing with 2-eye robots that face their anchor, with 0.5 px pixel noise and 1 px quantization"
 duration: 30.0

@@ -6,11 +6,11 @@ variant and with the safety filter, and what the filter costs in driving-frequen
 pixel noise, fleet_v12, the pool) with the printed APF, the continuous one, the 2r barrier and the safety filter
 (on the scenario's continuous APF), seed 0. ``seeds`` runs the noisy cases over ``--seeds`` seeds (0, 1, ...).
 ``tune`` compares filter parameters on seeds 100.. (the defaults were chosen there, the other parts report on seeds
-0..); ``select`` compares turn rates and track memories of the noisy look-ahead case on seeds 100.. (where its
-``selected`` case was chosen). Writes docs/study/safety.json (the runs; parts not run keep their stored runs) and
-docs/study/safety.md (the tables of every stored part); a progress bar goes to stderr.
+0..); ``select`` compares turn rates, track memories and lost-edge times of the noisy look-ahead case on seeds 100..
+(where its ``selected`` case was chosen). Writes docs/study/safety.json (the runs; parts not run keep their stored
+runs) and docs/study/safety.md (the tables of every stored part); a progress bar goes to stderr.
 
-    .venv/bin/python scripts/study_safety.py                     # table + seeds (20) + tune (10) + select (100)
+    .venv/bin/python scripts/study_safety.py                     # table + seeds (20) + tune (10) + select (300)
     .venv/bin/python scripts/study_safety.py table --workers 2
 """
 
@@ -52,10 +52,11 @@ CASES = [("crossing, 8-eye, ideal", "crossing.yaml", False),
          ("pool", "pool.yaml", False)]
 LOOK = {"heading.control": True, "heading.look_ahead": True}
 # "selected": the look-ahead case with the turn rate, the filter's memory and the lost-edge rule chosen on seeds
-# 100-199 (the ``select`` part; seeds 0-19 report): a 2 rad/s turn is within the X-layout jets' reach
-# (docs/thrusters.md, "ahead + turn"), a track kept 4 s, and an edge unmeasured for 1 s taken as lost (its formation
-# term 0 instead of a stale value, docs/design.md §17)
-SELECTED = {"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 1}
+# 100-399 (the ``select`` part: fewest seeds with a pair within 2r, then the largest worst-seed distance; seeds 0-19
+# report): a 2 rad/s turn is within the X-layout jets' reach (docs/thrusters.md, "ahead + turn"), a track kept 4 s,
+# and an edge its sensor missed for one sample (dt = 0.05 s) taken as lost, so that a robot does not drive on a stale
+# formation term while its anchor is out of view (docs/design.md §17)
+SELECTED = {"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 0.05}
 PRESETS: dict[str, dict[str, Any]] = {"look": LOOK, "look_selected": {**LOOK, **SELECTED}}
 NOISY = ["crossing_eye2_noisy.yaml", "crossing_eye2_noisy.yaml?look", "crossing_eye2_noisy.yaml?look_selected",
          "fleet_v12.yaml", "pool.yaml"]
@@ -68,8 +69,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
 TUNE = [{"safety.spread": s, "safety.gamma": g} for s in (0.0, 0.3, 0.6) for g in (1.0, 2.0, 4.0)]
 TUNE_CASES = ["crossing_eye2_noisy.yaml", "pool.yaml"]
 TUNE_SEED0 = 100
-SELECT = [{"heading.max_rate": rate, "safety.memory": memory, "lost_edges.after": 1}
-          for rate in (0.5, 1.0, 2.0) for memory in (2.0, 3.0, 4.0)]
+SELECT = [*({"heading.max_rate": rate, "safety.memory": memory, "lost_edges.after": 1.0}
+            for rate in (0.5, 1.0, 2.0) for memory in (2.0, 3.0, 4.0)),
+          *({"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": after}
+            for after in (0.05, 0.15, 0.25, 0.5))]
 SELECT_CASE = "crossing_eye2_noisy.yaml?look"
 
 
@@ -230,18 +233,19 @@ def slim(run: dict[str, Any]) -> dict[str, Any]:
 
 
 def select_part(runs: list[dict[str, Any]], seeds: int) -> list[str]:
-    lines = [f"## Turn rate and memory of the noisy look-ahead case (seeds {TUNE_SEED0}–{TUNE_SEED0 + seeds - 1}, "
-             "where `selected` was chosen)", "",
-             "The filter, `lost_edges.after: 1`; contacts: seeds with a pair ≤ 2r.", "",
-             "| heading.max_rate [rad/s] | safety.memory [s] | seeds with a pair ≤ 2r | worst-seed min distance [m] | "
-             "five smallest [m] | seeds with max final ‖Δe‖ > 0.5 m |", "|---|---|---|---|---|---|"]
+    lines = [f"## Turn rate, memory and lost edges of the noisy look-ahead case (seeds {TUNE_SEED0}–"
+             f"{TUNE_SEED0 + seeds - 1}, where `selected` was chosen)", "",
+             "The filter; contacts: seeds with a pair ≤ 2r.", "",
+             "| heading.max_rate [rad/s] | safety.memory [s] | lost_edges.after [s] | seeds with a pair ≤ 2r | "
+             "worst-seed min distance [m] | five smallest [m] | seeds with max final ‖Δe‖ > 0.5 m |",
+             "|---|---|---|---|---|---|---|"]
     for ov in SELECT:
         rs = [x for x in runs if all(x["overrides"].get(k) == v for k, v in ov.items())]
         d = sorted(x["min_distance_m"] for x in rs)
         contact = sum(x["min_distance_m"] <= x["two_r"] for x in rs)
         lost = sum(x["final_max_m"] > 0.5 for x in rs)
-        lines.append(f"| {ov['heading.max_rate']:g} | {ov['safety.memory']:g} | {contact} of {len(rs)} | {d[0]:.3f} | "
-                     f"{', '.join(f'{x:.3f}' for x in d[:5])} | {lost} |")
+        lines.append(f"| {ov['heading.max_rate']:g} | {ov['safety.memory']:g} | {ov['lost_edges.after']:g} | "
+                     f"{contact} of {len(rs)} | {d[0]:.3f} | {', '.join(f'{x:.3f}' for x in d[:5])} | {lost} |")
     return lines
 
 
@@ -252,7 +256,7 @@ def main(argv: Iterable[str] | None = None) -> int:
                    help="parts to run (default: all four); render: only rewrite safety.md from safety.json")
     p.add_argument("--seeds", type=int, default=20, help="seeds of the noisy cases")
     p.add_argument("--tune-seeds", type=int, default=10, help="seeds of the parameter comparison")
-    p.add_argument("--select-seeds", type=int, default=100, help="seeds of the turn rate and memory selection")
+    p.add_argument("--select-seeds", type=int, default=300, help="seeds of the selection (turn, memory, lost edges)")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--out", default=str(REPO / "docs" / "study"), help="output directory")
     args = p.parse_args(list(argv) if argv is not None else None)

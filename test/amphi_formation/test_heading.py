@@ -115,11 +115,11 @@ def test_2_eye_crossing_with_look_ahead_and_the_filter_keeps_every_pair_apart() 
 
 
 def test_noisy_2_eye_crossing_with_the_selected_turn_and_memory_keeps_pairs_apart_on_a_report_seed() -> None:
-    """Under pixel noise, the study's selected setting (docs/study/safety.md, chosen on seeds 100-199) keeps every pair
-    2r apart on report seed 0 (0.446 m) and forms; with the default turn rate and memory it does not (0.239 m). It is
-    a rate, not a bound: 3 of the 100 selection seeds still come within 2r."""
+    """Under pixel noise, the study's selected setting (docs/study/safety.md, chosen on seeds 100-399) keeps every pair
+    2r apart on report seed 0 (0.389 m) and forms; with the default turn rate, memory and lost edges it does not
+    (0.239 m). It is a rate, not a bound: 1 of the 300 selection seeds still comes within 2r."""
     keys = {"safety": {"filter": "cbf"}, "heading": {"control": True, "look_ahead": True}}
-    selected = {"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 1}
+    selected = {"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 0.05}
     base = run_batch(load_scenario(CONFIG / "crossing_eye2_noisy.yaml", keys)).summary
     summary = run_batch(load_scenario(CONFIG / "crossing_eye2_noisy.yaml", {**keys, **selected})).summary
     assert base.min_distance_m <= 2 * 0.15 < summary.min_distance_m, (base.min_distance_m, summary.min_distance_m)
