@@ -306,7 +306,9 @@ def render(data: dict[str, Any]) -> str:
     lines = ["# Safety study: no contact (issue 16)", "",
              "Batch engine. Variants: `printed`, `continuous` and `barrier` are the APF alone (`safety.filter: "
              "none`, the scenario's η); `filter` is the continuous APF with `safety.filter: cbf` and the default "
-             "filter parameters (docs/design.md §18). Reproduce each part with the command given under it.", ""]
+             "filter parameters (docs/design.md §18); a case marked `selected` also sets "
+             + ", ".join(f"`{k}: {v:g}`" for k, v in SELECTED.items())
+             + " (chosen in the last part). Reproduce each part with the command given under it.", ""]
     for part, make in (("table", lambda r: table_part(r)), ("seeds", lambda r: seeds_part(r, _count(r))),
                        ("tune", lambda r: tune_part(r, _count(r, TUNE_SEED0))),
                        ("select", lambda r: select_part(r, _count(r, TUNE_SEED0)))):
