@@ -81,13 +81,14 @@ def pair_minima(res: RunResult, views: bool) -> list[dict[str, Any]]:
     """Per pair of robots: the smallest distance and, with ``views``, whether either had the other in view at some
     sample up to then (the sensing replayed: it draws its noise independently of visibility, so the same positions
     and seed give the same detections)."""
-    sc, P = res.scenario, res.positions
+    sc, P, yaws = res.scenario, res.positions, res.yaws
+    assert P is not None  # _job keeps the trajectory
     seen = np.zeros((sc.n, sc.n), dtype=bool)
     first = np.full((sc.n, sc.n), -1)
     if views:
         sensing = make_sensing(sc)
         for k in range(sc.samples):
-            valid = sensing.measure(P[k])[1]
+            valid = sensing.measure(P[k], None if yaws is None else yaws[k])[1]  # the headings the robots had
             for b, i in enumerate(sc.controlled):
                 new = valid[b] & (first[i] < 0)
                 first[i, new] = k
@@ -106,6 +107,7 @@ def run_metrics(res: RunResult, views: bool) -> dict[str, Any]:
     """What the tables need from one run (plain values, picklable)."""
     sc, s = res.scenario, res.summary
     es = sc.edge_set
+    assert res.positions is not None
     err = edge_error_norms(res.positions, es.heads.tolist(), es.tails.tolist(), res.changes)
     N = sc.samples
     robots = []
@@ -129,7 +131,7 @@ def run_metrics(res: RunResult, views: bool) -> dict[str, Any]:
 def _job(job: tuple[str, dict[str, Any], bool]) -> tuple[str, dict[str, Any], dict[str, Any]]:
     name, overrides, views = job
     file, _, preset = name.partition("?")
-    res = run_batch(load_scenario(CONFIG / file, {**PRESETS.get(preset, {}), **overrides}))
+    res = run_batch(load_scenario(CONFIG / file, {**PRESETS.get(preset, {}), **overrides}), trajectory=True)
     return name, overrides, run_metrics(res, views)
 
 
