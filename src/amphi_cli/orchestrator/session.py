@@ -212,9 +212,8 @@ def _report_summary(plan: RunPlan, opts: RunOptions, sup: Supervisor, out: IO[st
         summary.extra["intruders"] = intruders
     if main.recorder_lost is not None:
         summary.extra["recording"] = _recording_report(opts, main.recorder_lost, err)
-    elif opts.record is not None and (rec := [c for c in sup.children if c.name == RECORDER_CHILD]):
-        rc = rec[-1].proc.returncode
-        note = recorder_exit_note(opts.record, rc, _bag_closed(opts.record) if rc not in (None, 0) else True)
+    elif opts.record is not None and (rc := _recorder_returncode(sup)) not in (None, 0):
+        note = recorder_exit_note(opts.record, rc, _bag_closed(opts.record))
         if note is not None:
             summary.extra["recording"], line = note
             say(err, line)
@@ -243,9 +242,8 @@ def _report_stop(opts: RunOptions, sup: Supervisor, sigs: _Signals, outcome: Run
                  err: IO[str]) -> None:
     """What the stop had to do; an interrupted run's exit status 128 + signal."""
     if opts.record is not None and outcome.exit_code == EXIT_FAILED and _bag_closed(opts.record):
-        rec = [c for c in sup.children if c.name == RECORDER_CHILD]
-        after = (f"; the recorder then exited ({describe_status(rc)})"
-                 if rec and (rc := rec[-1].proc.returncode) is not None and rc != 0 else "")
+        rc = _recorder_returncode(sup)
+        after = f"; the recorder then exited ({describe_status(rc)})" if rc not in (None, 0) else ""
         say(err, f"amphi run: the run stopped early; the bag {opts.record} was closed and holds "
                  f"everything up to the failure (amphi bag info {opts.record}){after}")
     forced = sup.forced()
@@ -276,6 +274,12 @@ def _recording_report(opts: RunOptions, lost: tuple[float, str], err: IO[str]) -
              f"{opts.record} holds the run up to about then and lacks everything after"
              + (" (repaired: readable)" if report["repaired"] else f" (repair failed: {report.get('repair_error')})"))
     return report
+
+
+def _recorder_returncode(sup: Supervisor) -> int | None:
+    """The exit status of the run's (last) recorder process; None without a recorder or while it runs."""
+    rec = [c for c in sup.children if c.name == RECORDER_CHILD]
+    return rec[-1].proc.returncode if rec else None
 
 
 def recorder_exit_note(bag: str, returncode: int | None, closed: bool) -> tuple[dict[str, Any], str] | None:
