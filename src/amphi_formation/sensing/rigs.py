@@ -101,6 +101,10 @@ class StereoRig:
         for name, unit in (("pixel_noise", "px"), ("quantization", "px"), ("min_range", "m")):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: must be >= 0 {unit}, got {getattr(self, name)!r}")
+        for name in ("pixel_noise", "quantization"):  # squared in depth_std: 1e300 px would overflow
+            if getattr(self, name) > MAX_IMAGE_PX:
+                raise ValueError(f"{name}: must be at most {MAX_IMAGE_PX} px (the bound on an image side), "
+                                 f"got {getattr(self, name)!r}")
         if self.max_range <= self.min_range:
             raise ValueError(f"max_range: must be > min_range ({self.min_range!r} m), got {self.max_range!r}")
 

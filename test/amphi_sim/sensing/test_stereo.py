@@ -245,6 +245,15 @@ def test_depth_std_with_quantization() -> None:
     assert empirical_depth_std(3.0, rig) == pytest.approx(depth_std(3.0, rig, include_quantization=True), rel=0.2)
 
 
+@pytest.mark.parametrize("name", ["pixel_noise", "quantization"])
+def test_a_pixel_figure_beyond_any_image_is_refused(name: str) -> None:
+    """Both are squared in depth_std: 1e300 px overflowed there (the fuzz test's find) instead of a clear error."""
+    with pytest.raises(ValueError, match=f"^{name}: must be at most 100000 px"):
+        two_eye_rigs(**{name: 1e300})
+    (rig,) = two_eye_rigs(**{name: 100_000.0})  # the bound itself is a valid (if useless) rig
+    assert math.isfinite(depth_std(1.0, rig, include_quantization=True))
+
+
 def test_quantization_rounds_pixels() -> None:
     """With quantization and no noise the error is that of rounding, bounded and non-zero."""
     (rig,) = two_eye_rigs(pixel_noise=0.0, quantization=1.0)
