@@ -34,6 +34,7 @@ from amphi_perception.detect import to_grey
 from amphi_perception.perceiver import Perception, make_perceiver, scenario_rigs
 
 WAITING, READY, RUNNING, DONE = "waiting", "ready", "running", "done"
+EARLY_FRAMES = 2  # frames' worth of images kept from before the start (the oldest go first)
 _MISSING = object()  # an image not (yet) received
 _REJECTED = None  # an image received and rejected
 
@@ -89,6 +90,7 @@ class PerceptionLoop:
         self._dt, self._samples = sc.dt, sc.samples
         self._max_hold = max(1, round(max_hold_s / sc.dt))
         self.pending: dict[int, list[list[object]]] = {}  # frame sample -> [rig][side] grey image, None or _MISSING
+        self.early: list[tuple[int, int, int, object]] = []  # images before the start: (rig, side, stamp ns, msg)
         self.t0_ns: int | None = None
         self.last_k = -1  # sample of the newest cloud published
         self.held: Perception | None = None
@@ -107,6 +109,11 @@ class PerceptionLoop:
         if self.state != DONE:
             self.state = RUNNING
         return True
+
+    def take_early(self) -> list[Cloud]:
+        """After the start: the images that came before it, in arrival order, and the clouds they complete."""
+        early, self.early = self.early, []
+        return [cloud for rig, side, stamp_ns, msg in early for cloud in self.image(rig, side, stamp_ns, msg)]
 
     def _sample(self, stamp_ns: int) -> int:
         assert self.t0_ns is not None
@@ -129,7 +136,12 @@ class PerceptionLoop:
     def image(self, rig: int, side: int, stamp_ns: int, msg: object) -> list[Cloud]:
         """An image (message or ``amphi_msgs_py.camera`` view) of camera (rig, side); the clouds it completes."""
         if self.t0_ns is None:
-            return []  # before the start: the sim sends nothing then; anything else is not of this run
+            # The sim sends sample 0's images once it has the start, and they can overtake ours (its guard may still
+            # hold it): kept, and taken at the start (``take_early``), as the robot node keeps a cloud. Dropped,
+            # sample 0 of a lockstep run never came and the sim stalled.
+            self.early.append((rig, side, stamp_ns, msg))
+            del self.early[:-EARLY_FRAMES * 2 * self.n_rigs]
+            return []
         k = self._sample(stamp_ns)
         if k < 0 or k >= self._samples or k not in self.frames:
             self.rejects.add(FUTURE if k >= self._samples else STALE)

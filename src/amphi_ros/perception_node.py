@@ -150,6 +150,7 @@ class PerceptionNode(Node):
     def _accept_start(self, msg: Header) -> None:
         t0_ns, name = start_from_msg(msg)
         if self.loop.start(t0_ns, name):
+            self._publish(self.loop.take_early())
             self._publish_status()
 
     def _on_info(self, rig: int, side: int, msg: CameraInfo) -> None:

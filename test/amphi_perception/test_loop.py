@@ -20,7 +20,7 @@ from amphi_msgs_py.camera import (
     image_msg,
 )
 from amphi_msgs_py.convert import sample_time_ns
-from amphi_perception.loop import DONE, RUNNING, PerceptionLoop
+from amphi_perception.loop import DONE, EARLY_FRAMES, RUNNING, PerceptionLoop
 from amphi_perception.perceiver import scenario_calibrations
 from amphi_sim.sensing.images import ImageSensing
 from conftest import CONFIG
@@ -118,12 +118,38 @@ def test_images_outside_the_run_and_duplicates_are_stale_or_future(scenario: Sce
     loop = PerceptionLoop(sc, ROBOT, "lockstep", scenario_calibrations(sc, ROBOT))
     pair = frames[0][sc.controlled.index(sc.index(ROBOT))][0]
     left = image_msg(0, topics.optical_frame(ROBOT, 0, "left"), pair[0], "mono8")
-    assert loop.image(0, 0, 0, left) == [] and loop.rejects.total == 0  # before the start: not of this run
     loop.start(0, sc.name)
     assert loop.image(0, 0, sample_time_ns(1, 0, sc.dt), left) == []  # sample 1 is not a frame
     assert loop.image(0, 0, sample_time_ns(99, 0, sc.dt), left) == []  # past the end
     assert loop.image(0, 0, 0, left) == [] and loop.image(0, 0, 0, left) == []  # the second is a duplicate
     assert loop.rejects.as_dict() == {"future": 1, "stale": 2}
+
+
+def test_images_that_overtake_the_start_are_kept_and_perceived_at_the_start(scenario: Scenario,
+                                                                            rendered: Rendered) -> None:
+    """The sim sends sample 0's images once it has the start; ours may come later (its guard held it): dropped, sample
+    0's cloud never came and a lockstep run stalled (images_underwater, "no cmd_vel from robots [1] for 30 s")."""
+    sc = scenario
+    frames, _ = rendered
+    pair = frames[0][sc.controlled.index(sc.index(ROBOT))][0]
+    msgs = [image_msg(0, topics.optical_frame(ROBOT, 0, side), img, "mono8")
+            for side, img in zip(topics.CAMERA_SIDES, pair, strict=True)]
+    loop = PerceptionLoop(sc, ROBOT, "lockstep", scenario_calibrations(sc, ROBOT))
+    assert [loop.image(0, side, 0, msg) for side, msg in enumerate(msgs)] == [[], []]
+    assert loop.start(0, sc.name)
+    clouds = loop.take_early()
+    assert [(c.k, c.held) for c in clouds] == [(0, False)] and clouds[0].ids.tolist() == [1]
+    on_time = PerceptionLoop(sc, ROBOT, "lockstep", scenario_calibrations(sc, ROBOT))
+    on_time.start(0, sc.name)
+    (expected,) = [c for side, msg in enumerate(msgs) for c in on_time.image(0, side, 0, msg)]
+    assert np.array_equal(clouds[0].xyz, expected.xyz) and loop.rejects.as_dict() == on_time.rejects.as_dict()
+    assert loop.take_early() == []  # taken once
+    # at most EARLY_FRAMES frames' worth are kept before a start: the oldest go first
+    late = PerceptionLoop(sc, ROBOT, "lockstep", scenario_calibrations(sc, ROBOT))
+    left = image_msg(0, topics.optical_frame(ROBOT, 0, "left"), pair[0], "mono8")
+    for _ in range(EARLY_FRAMES * 2 + 3):
+        late.image(0, 0, 0, left)
+    assert len(late.early) == EARLY_FRAMES * 2
 
 
 def test_realtime_holds_at_most_max_hold(scenario: Scenario, rendered: Rendered) -> None:
