@@ -31,6 +31,7 @@ safety:
   memory: 2.0             # s: a robot out of view is predicted forward this long
   tau: 0.25               # s: velocity estimate of the robots seen
   range: 2.0              # m: farther robots and obstacles are ignored
+  reacquire: 0.5          # s: a robot seen again after longer out of view restarts its track's position
 sensing:
   mode: stereo
 robot_types:

@@ -116,14 +116,26 @@ def test_2_eye_crossing_with_look_ahead_and_the_filter_keeps_every_pair_apart() 
 
 def test_noisy_2_eye_crossing_with_the_selected_turn_and_memory_keeps_pairs_apart_on_a_report_seed() -> None:
     """Under pixel noise, the study's selected setting (docs/study/safety.md, chosen on seeds 100-399) keeps every pair
-    2r apart on report seed 0 (0.389 m) and forms; with the default turn rate, memory and lost edges it does not
-    (0.239 m). It is a rate, not a bound: 1 of the 300 selection seeds still comes within 2r."""
+    2r apart on report seed 0 (0.368 m) and forms; with the default turn rate, memory and lost edges it does not
+    (0.239 m). It is a rate, not a bound (0 of the 300 selection seeds within 2r, worst 0.342 m)."""
     keys = {"safety": {"filter": "cbf"}, "heading": {"control": True, "look_ahead": True}}
     selected = {"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 0.05}
     base = run_batch(load_scenario(CONFIG / "crossing_eye2_noisy.yaml", keys)).summary
     summary = run_batch(load_scenario(CONFIG / "crossing_eye2_noisy.yaml", {**keys, **selected})).summary
     assert base.min_distance_m <= 2 * 0.15 < summary.min_distance_m, (base.min_distance_m, summary.min_distance_m)
     assert max(e.final_error_m for e in summary.edges) < 0.5
+
+
+def test_a_track_re_anchored_after_a_gap_keeps_selection_seed_176_apart() -> None:
+    """The one selection seed of session 7 that still came within 2r (0.250 m, pair 1-2 at 8.25 s): robot 2 saw robot
+    1 again after 3.6 s, and the α-β step over that gap drove its velocity estimate 0.4 m/s off; robot 2 then drove
+    blind into where robot 1 really was. With the track re-anchored at the sighting (``safety.reacquire``, 0.5 s) the
+    pair stays apart; with re-anchoring off (reacquire = memory) it does not."""
+    keys = {"safety": {"filter": "cbf"}, "heading": {"control": True, "look_ahead": True}, "seed": 176,
+            "heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 0.05}
+    fixed = run_batch(load_scenario(CONFIG / "crossing_eye2_noisy.yaml", keys)).summary
+    old = run_batch(load_scenario(CONFIG / "crossing_eye2_noisy.yaml", {**keys, "safety.reacquire": 4.0})).summary
+    assert old.min_distance_m <= 2 * 0.15 < fixed.min_distance_m, (old.min_distance_m, fixed.min_distance_m)
 
 
 def test_robots_that_see_all_around_hold_their_heading() -> None:

@@ -3,6 +3,7 @@ filter in runs: event-aware, the barrier kept between robots and from obstacles,
 
 from __future__ import annotations
 
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -71,7 +72,7 @@ def test_negative_rows_stay_in_the_ball_and_contradictions_are_relaxed() -> None
 
 def test_a_robot_out_of_view_is_predicted_forward_then_forgotten() -> None:
     dt, v = 0.05, np.array([0.3, -0.1, 0.0])
-    tracks = NeighbourTracks(1, 2, dt, tau=0.25, memory=1.0)
+    tracks = NeighbourTracks(1, 2, dt, tau=0.25, memory=1.0, reacquire=0.5)
     seen = np.array([[False, True]])
     for k in range(80):  # seen for 4 s at constant velocity: the estimate converges
         z = np.zeros((1, 2, 3))
@@ -84,6 +85,43 @@ def test_a_robot_out_of_view_is_predicted_forward_then_forgotten() -> None:
         np.testing.assert_allclose(tracks.predicted(k)[0, 1], [1.0, 2.0, 0.0] + k * dt * v, atol=1e-3)
     tracks.update(101, np.full((1, 2, 3), np.nan), np.zeros((1, 2), dtype=bool))
     assert not tracks.live[0, 1] and not tracks.live[0, 0]  # forgotten after ``memory``; never seen: no track
+
+
+def _turned_out_of_view(reacquire: float) -> tuple[list[float], bool]:
+    """Seen 4 s at v1, 2 s out of view while it moves at v2, then seen 0.5 s: the errors |v̂ - v2| of the 10
+    samples from the sighting on, and whether at the sighting the position is the measurement and v̂ is v1."""
+    dt, v1, v2 = 0.05, np.array([0.5, 0.0, 0.0]), np.array([0.1, -0.4, 0.0])
+    tracks = NeighbourTracks(1, 2, dt, tau=0.25, memory=4.0, reacquire=reacquire)
+    seen, unseen = np.array([[False, True]]), np.zeros((1, 2), dtype=bool)
+    pos, z = np.zeros(3), np.zeros((1, 2, 3))
+    for k in range(80):
+        z[0, 1] = pos
+        tracks.update(k, z, seen)
+        pos = pos + dt * v1
+    np.testing.assert_allclose(tracks.v[0, 1], v1, atol=1e-4)
+    v_before = tracks.v[0, 1].copy()
+    for k in range(80, 120):
+        tracks.update(k, np.full((1, 2, 3), np.nan), unseen)
+        pos = pos + dt * v2
+    errors: list[float] = []
+    for k in range(120, 130):
+        z[0, 1] = pos
+        tracks.update(k, z, seen)
+        if k == 120:
+            anchored = bool(np.array_equal(tracks.q[0, 1], pos) and np.array_equal(tracks.v[0, 1], v_before))
+        errors.append(float(np.linalg.norm(tracks.v[0, 1] - v2)))
+        pos = pos + dt * v2
+    return errors, anchored
+
+
+def test_a_robot_seen_again_after_a_gap_is_re_anchored_and_its_velocity_estimate_settles() -> None:
+    """Safety study selection seed 176: an α-β step over a 3.6 s gap moved the position by α of a residual that was
+    the prediction's error, and the rest drove v̂ 0.4 m/s off; the observer then predicted its neighbour 0.5 m from
+    where it drove into it. Re-anchored, the error of v̂ only shrinks after the sighting."""
+    errors, anchored = _turned_out_of_view(reacquire=0.5)
+    assert anchored and all(b <= a + 1e-12 for a, b in pairwise(errors)) and errors[-1] < 0.25
+    old, anchored = _turned_out_of_view(reacquire=4.0)  # never re-anchored (reacquire = memory): the old update
+    assert not anchored and max(old) > 0.7 > errors[0]
 
 
 # ---- the filter -------------------------------------------------------------------------------------
@@ -165,6 +203,7 @@ def test_a_2_eye_robot_remembers_a_robot_that_left_its_view() -> None:
     ({"range": 0.3}, "safety.range", "exceed 2r + margin"),
     ({"tau": 0.01}, "safety.tau", ">= 0.05"),
     ({"memory": -1}, "safety.memory", ">= 0"),
+    ({"reacquire": 0.0}, "safety.reacquire", ">= 0.05"),
     ({"radius": 1}, "safety.radius", "unknown key"),
 ])
 def test_bad_safety_keys_name_the_field(sets: dict[str, Any], field: str, words: str) -> None:

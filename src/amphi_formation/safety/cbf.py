@@ -65,7 +65,7 @@ class SafetyFilter:
         self.pair_distance = 2.0 * radius + params.margin  # m, kept between centres
         self.obstacle_distance = radius + params.margin  # m, kept from an obstacle's surface
         self.obstacles = ObstacleArrays.of(obstacles)
-        self.tracks = NeighbourTracks(B, n, dt, params.tau, params.memory)
+        self.tracks = NeighbourTracks(B, n, dt, params.tau, params.memory, params.reacquire)
         self.displacement = np.zeros((B, 3))  # D_i = Σ dt·u_i, m (own dead reckoning)
         self.last_command = np.zeros((B, 3))  # the command in force since the last sample, m/s
         self.last_k = -1

@@ -14,8 +14,8 @@ SAFETY_FILTERS = ("none", "cbf")
 
 @dataclass(frozen=True)
 class SafetyParams:
-    """``safety: {filter, margin, gamma, memory, spread, tau, range}``; ``filter: none`` (the default) changes
-    nothing."""
+    """``safety: {filter, margin, gamma, memory, spread, tau, range, reacquire}``; ``filter: none`` (the default)
+    changes nothing."""
 
     filter: str = "none"  # none | cbf
     margin: float = 0.05  # m: kept beyond contact (2r between robots, r from an obstacle's surface)
@@ -24,13 +24,14 @@ class SafetyParams:
     spread: float = 0.3  # m/s: the prediction's uncertainty grows by this per second out of view (kept in addition)
     tau: float = 0.25  # s: time constant of the velocity estimate of the robots seen
     range: float = 2.0  # m: robots and obstacles farther than this (centre or surface distance) are ignored
+    reacquire: float = 0.5  # s: a robot seen again after longer out of view restarts its track's position (tracks)
 
     @property
     def enabled(self) -> bool:
         return self.filter != "none"
 
 
-KEYS = frozenset({"filter", "margin", "gamma", "memory", "spread", "tau", "range"})
+KEYS = frozenset({"filter", "margin", "gamma", "memory", "spread", "tau", "range", "reacquire"})
 
 
 def parse_safety(raw: Mapping[str, Any], dt: float, radius: float) -> SafetyParams:
@@ -52,8 +53,10 @@ def parse_safety(raw: Mapping[str, Any], dt: float, radius: float) -> SafetyPara
     spread = number(d.get("spread", base.spread), "safety.spread", minimum=0.0)
     tau = number(d.get("tau", base.tau), "safety.tau", minimum=dt)
     reach = number(d.get("range", base.range), "safety.range", minimum=0.0, exclusive_min=True)
+    # at least one sample: a track re-anchored at every sighting would never estimate a velocity
+    reacquire = number(d.get("reacquire", base.reacquire), "safety.reacquire", minimum=dt)
     if reach <= 2 * radius + margin:
         raise ScenarioError("safety.range", f"must exceed 2r + margin = {2 * radius + margin:g} m, got {reach:g}")
     if not math.isfinite(reach):
         raise ScenarioError("safety.range", "must be finite")
-    return SafetyParams(str(name), margin, gamma, memory, spread, tau, reach)
+    return SafetyParams(str(name), margin, gamma, memory, spread, tau, reach, reacquire)
