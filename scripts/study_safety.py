@@ -6,9 +6,10 @@ variant and with the safety filter, and what the filter costs in driving-frequen
 pixel noise, fleet_v12, the pool) with the printed APF, the continuous one, the 2r barrier and the safety filter
 (on the scenario's continuous APF), seed 0. ``seeds`` runs the noisy cases over ``--seeds`` seeds (0, 1, ...).
 ``tune`` compares filter parameters on seeds 100.. (the defaults were chosen there, the other parts report on seeds
-0..); ``select`` compares turn rates, track memories and lost-edge times of the noisy look-ahead case on seeds 100..
-(where its ``selected`` case was chosen). Writes docs/study/safety.json (the runs; parts not run keep their stored
-runs) and docs/study/safety.md (the tables of every stored part); a progress bar goes to stderr.
+0..); ``select`` compares turn rates, track memories, lost-edge times and re-anchoring times of the noisy look-ahead
+case on seeds 100.. (where its ``selected`` case and the default ``safety.reacquire`` were chosen). Writes
+docs/study/safety.json (the runs; parts not run keep their stored runs) and docs/study/safety.md (the tables of every
+stored part); a progress bar goes to stderr.
 
     .venv/bin/python scripts/study_safety.py                     # table + seeds (20) + tune (10) + select (300)
     .venv/bin/python scripts/study_safety.py table --workers 2
@@ -34,6 +35,7 @@ sys.path.insert(0, str(REPO / "src"))
 from amphi_cli.common import progress  # noqa: E402
 from amphi_formation.metrics import edge_error_norms  # noqa: E402
 from amphi_formation.result import RunResult  # noqa: E402
+from amphi_formation.safety import SafetyParams  # noqa: E402
 from amphi_formation.scenario import load_scenario  # noqa: E402
 from amphi_sim.engine import run_batch  # noqa: E402
 from amphi_sim.sensing import make_sensing  # noqa: E402
@@ -69,10 +71,15 @@ VARIANTS: dict[str, dict[str, Any]] = {
 TUNE = [{"safety.spread": s, "safety.gamma": g} for s in (0.0, 0.3, 0.6) for g in (1.0, 2.0, 4.0)]
 TUNE_CASES = ["crossing_eye2_noisy.yaml", "pool.yaml"]
 TUNE_SEED0 = 100
-SELECT = [*({"heading.max_rate": rate, "safety.memory": memory, "lost_edges.after": 1.0}
+# every row names all four keys (a row matches its runs by its keys); safety.reacquire 0.5 s is the default, chosen
+# in the last rows (4 s = the memory: a track is never re-anchored, the update before the re-anchoring existed)
+REACQUIRE = SafetyParams().reacquire
+SELECT = [*({"heading.max_rate": rate, "safety.memory": memory, "lost_edges.after": 1.0, "safety.reacquire": REACQUIRE}
             for rate in (0.5, 1.0, 2.0) for memory in (2.0, 3.0, 4.0)),
-          *({"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": after}
-            for after in (0.05, 0.15, 0.25, 0.5))]
+          *({"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": after, "safety.reacquire": REACQUIRE}
+            for after in (0.05, 0.15, 0.25, 0.5)),
+          *({"heading.max_rate": 2.0, "safety.memory": 4.0, "lost_edges.after": 0.05, "safety.reacquire": again}
+            for again in (0.05, 0.25, 1.0, 4.0))]
 SELECT_CASE = "crossing_eye2_noisy.yaml?look"
 
 
@@ -235,34 +242,45 @@ def slim(run: dict[str, Any]) -> dict[str, Any]:
 
 
 def select_part(runs: list[dict[str, Any]], seeds: int) -> list[str]:
-    lines = [f"## Turn rate, memory and lost edges of the noisy look-ahead case (seeds {TUNE_SEED0}–"
-             f"{TUNE_SEED0 + seeds - 1}, where `selected` was chosen)", "",
-             "The filter; contacts: seeds with a pair ≤ 2r.", "",
-             "| heading.max_rate [rad/s] | safety.memory [s] | lost_edges.after [s] | seeds with a pair ≤ 2r | "
-             "worst-seed min distance [m] | five smallest [m] | seeds with max final ‖Δe‖ > 0.5 m |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [f"## Turn rate, memory, lost edges and re-anchoring of the noisy look-ahead case (seeds {TUNE_SEED0}–"
+             f"{TUNE_SEED0 + seeds - 1}, where `selected` and the default `safety.reacquire` were chosen)", "",
+             "The filter; contacts: seeds with a pair ≤ 2r. `safety.reacquire` 4 s (= the memory): a robot seen "
+             "again is never re-anchored, the track update before re-anchoring existed.", "",
+             "| heading.max_rate [rad/s] | safety.memory [s] | lost_edges.after [s] | safety.reacquire [s] | "
+             "seeds with a pair ≤ 2r | worst-seed min distance [m] | five smallest [m] | "
+             "seeds with max final ‖Δe‖ > 0.5 m |",
+             "|---|---|---|---|---|---|---|---|"]
     for ov in SELECT:
         rs = [x for x in runs if all(x["overrides"].get(k) == v for k, v in ov.items())]
         d = sorted(x["min_distance_m"] for x in rs)
         contact = sum(x["min_distance_m"] <= x["two_r"] for x in rs)
         lost = sum(x["final_max_m"] > 0.5 for x in rs)
         lines.append(f"| {ov['heading.max_rate']:g} | {ov['safety.memory']:g} | {ov['lost_edges.after']:g} | "
-                     f"{contact} of {len(rs)} | {d[0]:.3f} | {', '.join(f'{x:.3f}' for x in d[:5])} | {lost} |")
+                     f"{ov['safety.reacquire']:g} | {contact} of {len(rs)} | {d[0]:.3f} |"
+                     f" {', '.join(f'{x:.3f}' for x in d[:5])} | {lost} |")
     return lines
 
 
 # ---- parts ------------------------------------------------------------------------------------------
+PARTS = ("table", "seeds", "tune", "select", "render")
+
+
 def main(argv: Iterable[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("parts", nargs="*", choices=("table", "seeds", "tune", "select", "render"), default=[],
+    # no ``choices`` here: argparse (3.11) checks an empty ``nargs="*"`` against them and refuses no parts at all
+    p.add_argument("parts", nargs="*", metavar="{table,seeds,tune,select,render}",
                    help="parts to run (default: all four); render: only rewrite safety.md from safety.json")
     p.add_argument("--seeds", type=int, default=20, help="seeds of the noisy cases")
     p.add_argument("--tune-seeds", type=int, default=10, help="seeds of the parameter comparison")
-    p.add_argument("--select-seeds", type=int, default=300, help="seeds of the selection (turn, memory, lost edges)")
+    p.add_argument("--select-seeds", type=int, default=300,
+                   help="seeds of the selection (turn, memory, lost edges, re-anchoring)")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--out", default=str(REPO / "docs" / "study"), help="output directory")
     args = p.parse_args(list(argv) if argv is not None else None)
-    parts = args.parts or ["table", "seeds", "tune", "select"]
+    unknown = sorted(set(args.parts) - set(PARTS))
+    if unknown:
+        p.error(f"unknown part {unknown[0]!r} (choose from {', '.join(PARTS)})")
+    parts = args.parts or list(PARTS[:4])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     command = ("python scripts/study_safety.py " + " ".join(sys.argv[1:] if argv is None else list(argv))).strip()
@@ -310,7 +328,8 @@ def render(data: dict[str, Any]) -> str:
              "none`, the scenario's η); `filter` is the continuous APF with `safety.filter: cbf` and the default "
              "filter parameters (docs/design.md §18); a case marked `selected` also sets "
              + ", ".join(f"`{k}: {v:g}`" for k, v in SELECTED.items())
-             + " (chosen in the last part). Reproduce each part with the command given under it.", ""]
+             + " (chosen in the last part, as was the default `safety.reacquire`). Reproduce each part with the "
+             "command given under it.", ""]
     for part, make in (("table", lambda r: table_part(r)), ("seeds", lambda r: seeds_part(r, _count(r))),
                        ("tune", lambda r: tune_part(r, _count(r, TUNE_SEED0))),
                        ("select", lambda r: select_part(r, _count(r, TUNE_SEED0)))):
