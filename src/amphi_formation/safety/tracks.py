@@ -8,8 +8,8 @@ forward at v̂_j from where it was last seen, for ``memory`` seconds; then it is
 starts a fresh track (v̂ = 0). A robot seen again after more than ``reacquire`` seconds but within ``memory`` is
 re-anchored: its position restarts at the measurement and v̂_j is kept. An α-β step over a long gap would move the
 position only by α of a residual that is mostly the prediction's accumulated error, and the rest would bleed into v̂_j
-over the next samples (selection seed 176 of the safety study: v̂ 0.4 m/s off, the robot then predicted 0.5 m from
-where it drove into its observer).
+over the next samples (selection seed 176 of the safety study: v̂ 0.4 m/s off; out of view again, the neighbour was
+predicted 0.5 m from where it was when its observer drove into it).
 
 All arrays are (B, n, ...) over the controller's robots and every slot; the update is elementwise, so a robot gets
 the same bits alone (robot node) and in a batch (batch engine).
