@@ -15,7 +15,12 @@ _amphi_env() {
   here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)" || return 1
   venv="$here/.venv"
   stamp="$venv/.amphi-installed"
-  python_bin="${AMPHI_PYTHON:-$(command -v python3.11 || command -v python3.12 || command -v python3.13 || command -v python3)}"
+  # the interpreter outside our own venv: sourced a second time (e.g. by scripts/test.sh after an interactive
+  # `source`), our venv is first on PATH, its pip-installed rclpy would read as the system's and every call flipped
+  # the install between system and pypi
+  local outside="${PATH//"$venv/bin:"/}"
+  python_bin="${AMPHI_PYTHON:-$(PATH="$outside" command -v python3.11 || PATH="$outside" command -v python3.12 \
+    || PATH="$outside" command -v python3.13 || PATH="$outside" command -v python3)}"
   ros="${AMPHI_ROS:-}"
   if [ -z "$ros" ]; then
     if "$python_bin" -c "import rclpy" 2>/dev/null; then ros=system
