@@ -17,6 +17,7 @@ command and counts held samples, as when a camera stops).
 from __future__ import annotations
 
 import bisect
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -34,7 +35,9 @@ from amphi_perception.detect import to_grey
 from amphi_perception.perceiver import Perception, make_perceiver, scenario_rigs
 
 WAITING, READY, RUNNING, DONE = "waiting", "ready", "running", "done"
-EARLY_FRAMES = 2  # frames' worth of images kept from before the start (the oldest go first)
+# frames' worth of images kept from before the start, the oldest going first: what the image topics' queues hold
+# (amphi_msgs_py.qos.IMAGE_DEPTH, not imported: that module needs rclpy and this one is ROS-free)
+EARLY_FRAMES = 2
 _MISSING = object()  # an image not (yet) received
 _REJECTED = None  # an image received and rejected
 
@@ -90,7 +93,8 @@ class PerceptionLoop:
         self._dt, self._samples = sc.dt, sc.samples
         self._max_hold = max(1, round(max_hold_s / sc.dt))
         self.pending: dict[int, list[list[object]]] = {}  # frame sample -> [rig][side] grey image, None or _MISSING
-        self.early: list[tuple[int, int, int, object]] = []  # images before the start: (rig, side, stamp ns, msg)
+        # images before the start: (rig, side, stamp ns, msg)
+        self.early: deque[tuple[int, int, int, object]] = deque(maxlen=EARLY_FRAMES * 2 * self.n_rigs)
         self.t0_ns: int | None = None
         self.last_k = -1  # sample of the newest cloud published
         self.held: Perception | None = None
@@ -112,7 +116,8 @@ class PerceptionLoop:
 
     def take_early(self) -> list[Cloud]:
         """After the start: the images that came before it, in arrival order, and the clouds they complete."""
-        early, self.early = self.early, []
+        early = list(self.early)
+        self.early.clear()
         return [cloud for rig, side, stamp_ns, msg in early for cloud in self.image(rig, side, stamp_ns, msg)]
 
     def _sample(self, stamp_ns: int) -> int:
@@ -140,7 +145,6 @@ class PerceptionLoop:
             # hold it): kept, and taken at the start (``take_early``), as the robot node keeps a cloud. Dropped,
             # sample 0 of a lockstep run never came and the sim stalled.
             self.early.append((rig, side, stamp_ns, msg))
-            del self.early[:-EARLY_FRAMES * 2 * self.n_rigs]
             return []
         k = self._sample(stamp_ns)
         if k < 0 or k >= self._samples or k not in self.frames:

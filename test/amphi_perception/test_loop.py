@@ -144,7 +144,10 @@ def test_images_that_overtake_the_start_are_kept_and_perceived_at_the_start(scen
     (expected,) = [c for side, msg in enumerate(msgs) for c in on_time.image(0, side, 0, msg)]
     assert np.array_equal(clouds[0].xyz, expected.xyz) and loop.rejects.as_dict() == on_time.rejects.as_dict()
     assert loop.take_early() == []  # taken once
-    # at most EARLY_FRAMES frames' worth are kept before a start: the oldest go first
+    # at most EARLY_FRAMES frames' worth are kept before a start (what the image topics' queues hold): the oldest go
+    from amphi_msgs_py.qos import IMAGE_DEPTH  # rclpy: kept out of the loop module itself
+
+    assert EARLY_FRAMES == IMAGE_DEPTH
     late = PerceptionLoop(sc, ROBOT, "lockstep", scenario_calibrations(sc, ROBOT))
     left = image_msg(0, topics.optical_frame(ROBOT, 0, "left"), pair[0], "mono8")
     for _ in range(EARLY_FRAMES * 2 + 3):
