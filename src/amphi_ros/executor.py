@@ -134,7 +134,11 @@ class LeanExecutor:
         self._timers = handles(e for n in nodes for e in n._timers)
         self._guards = handles(e for n in nodes for e in n._guards)
         self._services = handles(e for n in nodes for e in n._services)
-        self._waitables = [w for n in nodes for w in n.waitables]
+        # Not waited on: the default QoS-event handlers rclpy gives every node's own /parameter_events publisher.
+        # Nothing of ours reads parameter events, and each handler costs two Python calls per wake-up (an idle
+        # spin_once of a 6-subscription node: 41-44 µs with them, 21-33 µs without).
+        unused = {id(h) for n in nodes for h in _parameter_event_handlers(n)}
+        self._waitables = [w for n in nodes for w in n.waitables if id(w) not in unused]
         extra = NumberOfEntities()
         for w in self._waitables:
             extra += w.get_num_entities()
@@ -273,6 +277,12 @@ class LeanExecutor:
 
 
 _RETIRED_SIGNAL_GUARDS: list[SignalHandlerGuardCondition] = []  # see LeanExecutor.shutdown
+
+
+def _parameter_event_handlers(node: Node) -> list[Any]:
+    """The QoS-event handlers of ``node``'s /parameter_events publisher (rclpy's defaults; none once destroyed)."""
+    pub = getattr(node, "_parameter_event_publisher", None)
+    return list(getattr(pub, "event_handlers", None) or ())
 
 
 def release_signal_guards() -> None:
