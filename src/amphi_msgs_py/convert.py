@@ -292,9 +292,10 @@ def points_to_cloud(
     return fill_cloud(msg, stamp_ns, frame_id, ids, xyz)
 
 
-def cloud_rows(ids: npt.ArrayLike, xyz: npt.ArrayLike) -> np.ndarray:
+def cloud_rows(ids: npt.ArrayLike, xyz: npt.ArrayLike) -> tuple[np.ndarray, bool]:
     """The points of a stereo cloud as its data rows (k,) in the wire layout (``CLOUD_FIELDS``, ``CLOUD_POINT_STEP``
-    bytes each); ``ids`` (k,) uint32-range integers, ``xyz`` (k, 3) metres. ValueError names what is wrong."""
+    bytes each), and the cloud's ``is_dense`` (every coordinate finite); ``ids`` (k,) uint32-range integers, ``xyz``
+    (k, 3) metres. ValueError names what is wrong."""
     ids_a = np.asarray(ids)
     xyz_a = np.asarray(xyz, dtype=np.float64)
     if ids_a.ndim != 1:
@@ -302,19 +303,17 @@ def cloud_rows(ids: npt.ArrayLike, xyz: npt.ArrayLike) -> np.ndarray:
     k = ids_a.shape[0]
     if xyz_a.shape != (k, 3):
         raise ValueError(f"xyz must have shape ({k}, 3) to match ids, got {xyz_a.shape}")
-    if k and not np.issubdtype(ids_a.dtype, np.integer):
+    # (plain Python on the dtype kind and the id list: the sim encodes a few-point cloud per robot and sample, and
+    # np.issubdtype with two reductions cost more than the rest of the encoding)
+    if k and ids_a.dtype.kind not in "iu":
         raise ValueError(f"ids must be integers, got dtype {ids_a.dtype}")
-    if k and (ids_a.min() < 0 or ids_a.max() > _UINT32_MAX):
+    id_list = ids_a.tolist()
+    if k and (min(id_list) < 0 or max(id_list) > _UINT32_MAX):
         raise ValueError("ids must fit uint32")
     arr = np.zeros(k, dtype=_CLOUD_DTYPE)
     arr["x"], arr["y"], arr["z"] = xyz_a[:, 0], xyz_a[:, 1], xyz_a[:, 2]
     arr["id"] = ids_a
-    return arr
-
-
-def rows_dense(rows: np.ndarray) -> bool:
-    """A cloud's ``is_dense``: every coordinate of its rows (:func:`cloud_rows`) finite."""
-    return bool(np.isfinite(rows["x"]).all() and np.isfinite(rows["y"]).all() and np.isfinite(rows["z"]).all())
+    return arr, bool(np.isfinite(xyz_a).all())  # the rows hold these very values (copied bit-exactly)
 
 
 def fill_cloud(
@@ -330,14 +329,14 @@ def fill_cloud(
     message constructors (rclpy serializes in ``publish``: the message may be filled again right after it). The sim
     goes one step further and writes the same bytes directly (``amphi_msgs_py.rawcdr.encode_cloud``).
     """
-    arr = cloud_rows(ids, xyz)
+    arr, dense = cloud_rows(ids, xyz)
     k = len(arr)
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.header.frame_id = frame_id
     msg.height, msg.width = 1, k
     msg.row_step = CLOUD_POINT_STEP * k
     msg.data = arr.tobytes()
-    msg.is_dense = rows_dense(arr)
+    msg.is_dense = dense
     return msg
 
 

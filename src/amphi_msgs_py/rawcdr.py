@@ -27,7 +27,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, PointCloud2
 
-from amphi_msgs_py.convert import CLOUD_FIELDS, CLOUD_POINT_STEP, NS_PER_S, cloud_rows, rows_dense
+from amphi_msgs_py.convert import CLOUD_FIELDS, CLOUD_POINT_STEP, NS_PER_S, cloud_rows
 
 CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: plain CDR, little endian (then 2 bytes of options)
 _HEAD = struct.Struct("<iII")  # stamp.sec, stamp.nanosec, frame_id length (with its NUL)
@@ -280,13 +280,13 @@ _CLOUD_FIELDS_CDR = _fields_cdr()  # 4-aligned in length: the fields block of ev
 
 def encode_cloud(stamp_ns: int, frame_id: str, ids: npt.ArrayLike, xyz: npt.ArrayLike) -> bytes:
     """The bytes of :func:`amphi_msgs_py.convert.points_to_cloud` (same checks, same layout, bit-exact values)."""
-    rows = cloud_rows(ids, xyz)
+    rows, dense = cloud_rows(ids, xyz)
     k = len(rows)
     head = _pad(_encode_head(stamp_ns, frame_id), 4)
     size = CLOUD_POINT_STEP * k
     return b"".join((head, _U32x2.pack(1, k), _CLOUD_FIELDS_CDR, b"\x00\x00\x00\x00",  # is_bigendian + pad
                      _U32x3.pack(CLOUD_POINT_STEP, size, size), rows.tobytes(),
-                     b"\x01" if rows_dense(rows) else b"\x00"))
+                     b"\x01" if dense else b"\x00"))
 
 
 # ------------------------------------------------------------------------------------------------ observers
