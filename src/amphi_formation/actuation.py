@@ -15,13 +15,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-DEFAULT_HEARTBEAT_S = 0.5
-"""s: the longest a realtime robot stays silent on ``cmd_vel`` (its heartbeat period). Keep it well inside the
-thruster layer's watchdog (``watchdog_s``, default ``WATCHDOG_PER_HEARTBEAT`` times this) and the simulator's
-bound on a silent robot: a lost heartbeat is repaired by the reliable QoS only with the next message."""
-WATCHDOG_PER_HEARTBEAT = 2.5
-"""The thruster watchdog's default timeout in heartbeat periods: one heartbeat may be lost (repaired at the next
-one) and the next may be a sample late without the jets stopping."""
+# re-exported: the defaults live in a stdlib-only module (`amphi run --help` shows them without numpy)
+from amphi_formation.heartbeat import DEFAULT_HEARTBEAT_S as DEFAULT_HEARTBEAT_S
+from amphi_formation.heartbeat import WATCHDOG_PER_HEARTBEAT as WATCHDOG_PER_HEARTBEAT
 
 
 def _rows_differ(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.bool_]:

@@ -10,7 +10,8 @@ from typing import Any
 
 import yaml
 
-MODES = ("lockstep", "realtime")
+from amphi_ros.modes import MODES  # re-exported: parsers take it from the light module
+
 ANY_NODE = "/**"  # params-file key that matches every node of the process
 
 

@@ -23,12 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from amphi_formation.actuation import DEFAULT_HEARTBEAT_S, WATCHDOG_PER_HEARTBEAT
 from amphi_formation.fields import ScenarioError
+from amphi_formation.heartbeat import DEFAULT_WATCHDOG_S  # s: 1.25 with the default 0.5 s heartbeat
 from amphi_formation.thrusters import Allocation, Allocator, ThrusterSpec, rate_limit
 from amphi_thrusters import protocol
 
-DEFAULT_WATCHDOG_S = WATCHDOG_PER_HEARTBEAT * DEFAULT_HEARTBEAT_S  # s: 1.25 with the default 0.5 s heartbeat
 MAX_SPEED = 100.0  # m/s: a plausible bound on a commanded speed (larger: rejected, not allocated)
 MAX_YAW_RATE = 100.0  # rad/s
 DISARMED, ARMED, STOPPED, WATCHDOG, IDLE = "disarmed", "armed", "stopped", "watchdog", "idle"

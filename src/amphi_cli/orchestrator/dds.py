@@ -18,10 +18,10 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from amphi_cli.common import CliError
+from amphi_cli.ros_network import DISCOVERY_RANGES as DISCOVERY_RANGES  # re-exported: parsers use the light module
+from amphi_cli.ros_network import DOMAIN_MAX, DOMAIN_MIN
 
-DOMAIN_MIN, DOMAIN_MAX = 1, 232  # 7400 + 250 * 232 + participant offsets still fits in a 16-bit port
 FASTDDS_PORT_BASE, FASTDDS_DOMAIN_GAIN, FASTDDS_METATRAFFIC_UNICAST = 7400, 250, 10
-DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT", "OFF")
 OWN_ENVIRONMENT = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE", "ROS_LOG_DIR")
 """What the orchestrator's own participant takes over from its children's environment."""
 
