@@ -6,9 +6,6 @@ import argparse
 from pathlib import Path
 
 from amphi_cli.common import CliError
-from amphi_ros.bag import MetadataError, bag_info, format_bag_info, repair
-from amphi_ros.bag.metadata import METADATA_NAME
-from amphi_ros.bag.split import STAGING_NAME
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -25,6 +22,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def bag_dir(path: str) -> Path:
     """``path`` if it is a bag directory: metadata.yaml, storage files, or an unfinished split (``.writing/``);
     CliError otherwise (so that neither ``info`` nor ``repair`` mistakes any folder for a broken bag)."""
+    from amphi_ros.bag.metadata import METADATA_NAME  # imported here: `amphi bag --help` loads no yaml or rosbags
+    from amphi_ros.bag.split import STAGING_NAME
+
     bag = Path(path)
     if not bag.is_dir():
         raise CliError(f"{bag}: not a bag directory ({'not a directory' if bag.exists() else 'no such directory'})")
@@ -34,6 +34,8 @@ def bag_dir(path: str) -> Path:
 
 
 def run_info(args: argparse.Namespace) -> int:
+    from amphi_ros.bag import MetadataError, bag_info, format_bag_info  # imported here: as in bag_dir
+
     bag = bag_dir(args.bag)
     try:
         info = bag_info(bag)
@@ -44,6 +46,8 @@ def run_info(args: argparse.Namespace) -> int:
 
 
 def run_repair(args: argparse.Namespace) -> int:
+    from amphi_ros.bag import MetadataError, repair  # imported here: as in bag_dir
+
     bag = bag_dir(args.bag)
     try:
         report = repair(bag)

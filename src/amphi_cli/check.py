@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from amphi_cli.common import load
 from amphi_cli.main import EXIT_WARNINGS
-from amphi_formation.scenario import Scenario, gamma_warning, sightline_warnings
+
+if TYPE_CHECKING:
+    from amphi_formation.scenario import Scenario
 
 PRINT_MATRIX_MAX = 20  # robots: L and every eigenvalue are printed up to this size, a summary above
 PRINT_EDGES_MAX = 100  # edges listed; the rest counted
@@ -56,6 +57,8 @@ def _spectrum(sc: Scenario) -> list[str]:
 
 def describe(sc: Scenario) -> str:
     """The text ``check`` prints."""
+    import numpy as np  # imported here: `amphi check --help` loads no numpy
+
     g = sc.graph
     lines = [f"scenario {sc.name}: {sc.n} robots ({len(sc.controlled)} controlled), {sc.m} edges, "
              f"{sc.samples} samples of {sc.dt:g} s, sensing {sc.sensing.mode}, trigger {sc.trigger.name}", "",
@@ -99,6 +102,8 @@ def _images_line(sc: Scenario) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from amphi_formation.scenario import gamma_warning, sightline_warnings  # imported here: --help needs no numpy
+
     sc = load(args.scenario, args.set)
     print(describe(sc))
     notes = [*sc.warnings, *sightline_warnings(sc)]

@@ -1,5 +1,8 @@
 """Shared CLI plumbing: one-line errors with exit status 2, scenario loading with --set overrides, and the exit
-status of a finished run (contact, no formation)."""
+status of a finished run (contact, no formation).
+
+Light to import (every command's parser uses it, issue 18): the scenario code (numpy, yaml) is imported by the
+functions that read a scenario, when they run."""
 
 from __future__ import annotations
 
@@ -13,12 +16,14 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from amphi_cli.main import EXIT_CONTACT, EXIT_NO_FORMATION, EXIT_OK, EXIT_USAGE, say_error
 from amphi_formation.limits import MAX_REALTIME_FACTOR
-from amphi_formation.metrics import RunSummary
-from amphi_formation.scenario import Scenario, ScenarioError, load_scenario, load_yaml, parse_scenario
+
+if TYPE_CHECKING:
+    from amphi_formation.metrics import RunSummary
+    from amphi_formation.scenario import Scenario
 
 __all__ = ["EXIT_USAGE", "CliError", "add_outcome_options", "check_outcome_options", "check_realtime_factor", "fail",
            "load", "load_text", "outcome_status", "parse_sets", "process_running", "progress", "stop_processes"]
@@ -39,6 +44,8 @@ def fail(message: str) -> NoReturn:
 def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
     """``--set key=value`` pairs; values are parsed as YAML scalars/lists (``0.3``, ``[1, 2, 0]``, ``null``), within
     the same bounds as a scenario file (``amphi_formation.scenario.reader``)."""
+    from amphi_formation.scenario import ScenarioError, load_yaml  # imported here: a parser needs no yaml
+
     out: dict[str, Any] = {}
     for item in items or []:
         if "=" not in item:
@@ -97,6 +104,8 @@ def outcome_status(summary: RunSummary, args: argparse.Namespace) -> int:
 
 def load(path: str, sets: Sequence[str] | None = None) -> Scenario:
     """Load and validate a scenario (with overrides), or fail with the field that is wrong."""
+    from amphi_formation.scenario import ScenarioError, load_scenario  # imported here: a parser needs no numpy
+
     try:
         return load_scenario(Path(path), parse_sets(sets))
     except ScenarioError as exc:
@@ -106,6 +115,8 @@ def load(path: str, sets: Sequence[str] | None = None) -> Scenario:
 def load_text(source: str, text: str, sets: Sequence[str] | None = None) -> Scenario:
     """``load`` for a scenario file's text already read (``source``: the file's name, for the messages and the
     default scenario name): what a sweep worker on another machine gets."""
+    from amphi_formation.scenario import ScenarioError, parse_scenario  # imported here: a parser needs no numpy
+
     try:
         return parse_scenario(text, parse_sets(sets), source=str(Path(source)))
     except ScenarioError as exc:

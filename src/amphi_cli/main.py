@@ -2,7 +2,10 @@
 
 Each command lives in its own module with a ``register(subparsers)`` that adds its parser and sets ``func``. Only the
 module of the command being run is imported (``amphi check`` needs neither rclpy nor matplotlib); the other commands
-appear in ``amphi --help`` from ``COMMANDS`` alone. Adding a command: its module, and one line in ``COMMANDS``.
+appear in ``amphi --help`` from ``COMMANDS`` alone. A command module imports only light modules at its top (argparse,
+the stdlib, stdlib-only constants such as ``amphi_formation.heartbeat``) and its implementation inside ``func``, so
+``amphi <command> --help`` loads no numpy, yaml or rclpy (test/amphi_cli/test_lazy_imports.py). Adding a command:
+its module, and one line in ``COMMANDS``.
 
 ``main`` is the one guarded entry: whatever a command raises ends as one line on stderr and an exit status of
 ``EXIT_STATUSES`` (README "Bad input and limits"), never a traceback — bad input (a ``CliError``/``ScenarioError``,

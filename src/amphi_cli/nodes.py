@@ -27,16 +27,16 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from amphi_cli.common import CliError, check_realtime_factor
-from amphi_cli.orchestrator.dds import DOMAIN_MAX, fastdds_profile
-from amphi_cli.orchestrator.plan import RunOptions, default_run_dir, resolve_scenario, write_scenario
 from amphi_cli.outputs import output_dir
+from amphi_cli.ros_network import DOMAIN_MAX
 from amphi_cli.run import add_discovery_range, add_live
-from amphi_formation.metrics import RunSummary, format_table
-from amphi_formation.scenario import Scenario
-from amphi_msgs_py import topics
-from amphi_ros.params import ANY_NODE, MODES, node_params, write_params
+from amphi_ros.modes import MODES
+
+if TYPE_CHECKING:
+    from amphi_formation.scenario import Scenario
 
 
 def _common(p: argparse.ArgumentParser, mode: str = "lockstep") -> None:
@@ -79,6 +79,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def _resolve(args: argparse.Namespace) -> Scenario:
+    from amphi_cli.orchestrator.plan import RunOptions, resolve_scenario  # imported here: --help loads no numpy
+
     opts = RunOptions(scenario=args.scenario, mode=args.mode, sets=list(args.set or []),
                                    allow_gamma_above_bound=args.allow_gamma_above_bound)
     if args.domain_id is not None and not 0 <= args.domain_id <= DOMAIN_MAX:
@@ -98,6 +100,8 @@ def _prepare_dir(path: Path) -> Path:
 def _set_environment(args: argparse.Namespace, directory: Path, large_data: bool = False) -> None:
     """This process is the node: the same ROS environment rules as the orchestrator's children (``large_data``: the
     shared-memory transport of image sensing, the same in every process of such a run)."""
+    from amphi_cli.orchestrator.dds import fastdds_profile  # imported here: --help loads no rclpy
+
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range
@@ -108,6 +112,10 @@ def _set_environment(args: argparse.Namespace, directory: Path, large_data: bool
 
 
 def run_robot(args: argparse.Namespace) -> int:
+    from amphi_cli.orchestrator.plan import write_scenario  # imported here: `amphi robot --help` loads no rclpy
+    from amphi_msgs_py import topics
+    from amphi_ros.params import ANY_NODE, node_params, write_params
+
     sc = _resolve(args)
     rid = args.robot_id
     if rid not in sc.ids:
@@ -144,6 +152,8 @@ def _start_live(args: argparse.Namespace, scenario_file: Path, directory: Path) 
         return None
     from amphi_cli.orchestrator.plan import check_live_address
     from amphi_live.bridge import bridge_command, bridge_params
+    from amphi_msgs_py import topics
+    from amphi_ros.params import write_params
 
     check_live_address(args.live)
     params = write_params(directory / "params" / "live.yaml", topics.live_node(),
@@ -163,6 +173,10 @@ def stop_process(proc: subprocess.Popen[bytes], grace_s: float = 3.0) -> None:
 
 
 def run_sim(args: argparse.Namespace) -> int:
+    from amphi_cli.orchestrator.plan import default_run_dir, write_scenario  # imported here: --help loads no rclpy
+    from amphi_formation.metrics import RunSummary, format_table
+    from amphi_ros.params import ANY_NODE, node_params, write_params
+
     sc = _resolve(args)
     check_realtime_factor(args.realtime_factor)
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(sc.name)

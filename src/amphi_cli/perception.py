@@ -25,12 +25,13 @@ import sys
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from amphi_cli.common import CliError
 from amphi_cli.nodes import _common, _prepare_dir, _resolve, _set_environment
-from amphi_formation.scenario import Scenario, ScenarioError
-from amphi_formation.sensing.images import ImagingOptions
+
+if TYPE_CHECKING:
+    from amphi_formation.scenario import Scenario
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -66,6 +67,8 @@ def _robot(sc: Scenario, rid: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from amphi_formation.scenario import ScenarioError  # imported here: `amphi perception --help` loads no numpy
+
     sc = _resolve(args)
     _robot(sc, args.robot_id)
     if args.calibration is not None and not Path(args.calibration).is_dir():
@@ -108,6 +111,7 @@ def _run_node(args: argparse.Namespace, sc: Scenario) -> int:
 
 
 def _run_offline(args: argparse.Namespace, sc: Scenario) -> int:
+    from amphi_formation.sensing.images import ImagingOptions
     from amphi_perception.offline import Frame, folder_frames, perceive_frames, write_rows
     from amphi_perception.perceiver import load_calibrations, make_perceiver, scenario_rigs
 

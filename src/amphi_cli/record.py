@@ -15,8 +15,7 @@ from pathlib import Path
 
 from amphi_cli.common import CliError
 from amphi_cli.outputs import output_dir
-from amphi_ros.bag import bag_info, format_bag_info
-from amphi_ros.params import MODES
+from amphi_ros.modes import MODES
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -37,6 +36,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     from amphi_ros import recorder_node  # rclpy only for this command
+    from amphi_ros.bag import bag_info, format_bag_info  # imported here: `amphi record --help` loads no yaml
 
     bag = Path(args.bag)
     if bag.exists():

@@ -10,9 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from amphi_cli.bagrun import load_run
 from amphi_cli.outputs import output_dir, output_file
-from amphi_formation.metrics import format_table
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -27,6 +25,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    from amphi_cli.bagrun import load_run  # imported here: `amphi report --help` loads no numpy or yaml
+    from amphi_formation.metrics import format_table
+
     bag = Path(args.bag)
     output_file(args.json, "--json")
     out = None if args.no_plots else output_dir(args.out, "--out")

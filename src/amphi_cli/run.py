@@ -8,11 +8,9 @@ import os
 import sys
 
 from amphi_cli.common import CliError, add_outcome_options, check_outcome_options, outcome_status
-from amphi_cli.orchestrator import session
-from amphi_cli.orchestrator.dds import DISCOVERY_RANGES
-from amphi_cli.orchestrator.plan import RunOptions
-from amphi_formation.actuation import DEFAULT_HEARTBEAT_S
-from amphi_ros.params import MODES
+from amphi_cli.ros_network import DISCOVERY_RANGES
+from amphi_formation.heartbeat import DEFAULT_HEARTBEAT_S
+from amphi_ros.modes import MODES
 
 LIVE_DEFAULT = "127.0.0.1:8765"  # = amphi_live.address.DEFAULT (not imported: a run without --live needs no foxglove)
 
@@ -83,6 +81,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    from amphi_cli.orchestrator import session  # imported here: `amphi run --help` loads no numpy or rclpy
+    from amphi_cli.orchestrator.plan import RunOptions
+
     if getattr(args, "ros_args", None):
         raise CliError("run: --ros-args is for `amphi robot`/`amphi sim`; use --set to change the scenario")
     check_outcome_options(args)

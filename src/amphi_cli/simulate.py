@@ -7,9 +7,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from amphi_cli.common import (
     CliError,
@@ -23,9 +21,9 @@ from amphi_cli.common import (
 from amphi_cli.outputs import output_dir, output_file
 from amphi_cli.parallel import Workers, default_jobs, parse_dask, run_map
 from amphi_formation.limits import MAX_JOBS, MAX_SWEEP_POINTS
-from amphi_formation.metrics import format_table
-from amphi_formation.scenario import ScenarioError, read_text, require_gamma_ok
-from amphi_sim.engine import run_batch
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -55,6 +53,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
     """``key=a:b:n`` → (key, n values from a to b)."""
+    import numpy as np  # imported here: `amphi simulate --help` loads no numpy
+
     out = []
     points = 1
     for item in items:
@@ -77,6 +77,10 @@ def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from amphi_formation.metrics import format_table  # imported here: `amphi simulate --help` loads no numpy
+    from amphi_formation.scenario import require_gamma_ok
+    from amphi_sim.engine import run_batch
+
     check_outcome_options(args)
     output_file(args.json, "--json")  # before the simulation, not after it
     if args.sweep:
@@ -109,6 +113,9 @@ SweepTask = tuple[int, str, str, list[str], bool, dict[str, float]]
 def sweep_point(task: SweepTask) -> tuple[int, dict[str, Any] | str]:
     """One grid point (runs in a worker process, maybe on another machine: the task carries the scenario's text):
     (index, result row) or (index, error message)."""
+    from amphi_formation.scenario import ScenarioError, require_gamma_ok  # imported here: as in run
+    from amphi_sim.engine import run_batch
+
     index, source, text, sets, allow, point = task
     try:
         sc = load_text(source, text, sets)
@@ -123,6 +130,10 @@ def sweep_point(task: SweepTask) -> tuple[int, dict[str, Any] | str]:
 
 def sweep_tasks(args: argparse.Namespace, axes: list[tuple[str, np.ndarray]]) -> list[SweepTask]:
     """One task per grid point (the full grid of ``--sweep`` axes over the ``--set`` base), in grid order."""
+    import numpy as np  # imported here: as in parse_sweep
+
+    from amphi_formation.scenario import read_text
+
     base = parse_sets(args.set)
     text = read_text(args.scenario)  # bounded UTF-8, as load read it
     grid = np.stack(np.meshgrid(*[v for _, v in axes], indexing="ij"), axis=-1).reshape(-1, len(axes))

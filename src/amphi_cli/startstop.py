@@ -26,9 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from amphi_cli.common import CliError, load
-from amphi_cli.orchestrator.dds import DOMAIN_MAX, FASTDDS_PROFILE_XML
+from amphi_cli.ros_network import DOMAIN_MAX
 from amphi_cli.run import add_discovery_range
-from amphi_msgs_py import topics
 
 _DELAY = re.compile(r"^\s*([0-9]*\.?[0-9]+)\s*(ms|s|min)?\s*$")
 
@@ -85,6 +84,8 @@ class _Ros:
     """A node of its own in the given domain, with the latched start/stop publishers and the /diagnostics view."""
 
     def __init__(self, domain_id: int | None, discovery_range: str) -> None:
+        from amphi_cli.orchestrator.dds import FASTDDS_PROFILE_XML  # imported here, as rclpy: --help loads neither
+
         if domain_id is not None and not 0 <= domain_id <= DOMAIN_MAX:
             raise CliError(f"--domain-id: expected 0..{DOMAIN_MAX}, got {domain_id}")
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
@@ -97,7 +98,7 @@ class _Ros:
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Header
 
-        from amphi_msgs_py import qos
+        from amphi_msgs_py import qos, topics
 
         self.rclpy = rclpy
         self.context = rclpy.context.Context()
@@ -118,6 +119,8 @@ class _Ros:
 
     def stop_subscribers(self) -> list[tuple[str, str]]:
         """(namespace, name) of every node with a subscription to /formation/stop, from the graph."""
+        from amphi_msgs_py import topics  # imported here: `amphi stop --help` loads no rclpy
+
         return [(i.node_namespace, i.node_name) for i in self.node.get_subscriptions_info_by_topic(topics.STOP)]
 
     def spin(self, seconds: float) -> None:
@@ -136,6 +139,7 @@ class _Ros:
 def run_start(args: argparse.Namespace) -> int:
     from rclpy.duration import Duration
 
+    from amphi_msgs_py import topics
     from amphi_msgs_py.convert import start_msg, stop_from_msg, stop_msg
 
     sc = load(args.scenario, args.set)
@@ -197,6 +201,8 @@ def pending_stop(subscribers: Iterable[tuple[str, str]], status: Mapping[str, Ma
     """The nodes that hold on a stop and have not confirmed it (``stopped: True`` in their newest status): every
     robot node and thruster layer among ``subscribers`` ((namespace, name) of /formation/stop's subscriptions),
     whether or not its status has been seen yet, and any node whose status says ``stopped: False``."""
+    from amphi_msgs_py import topics  # imported here: `amphi stop --help` loads no rclpy
+
     names = {f"{ns.rstrip('/')}/{name}" for ns, name in subscribers if name in topics.STOP_HOLDERS}
     names.update(n for n, v in status.items() if v.get("stopped") == "False")
     return sorted(n for n in names if status.get(n, {}).get("stopped") != "True")

@@ -17,12 +17,8 @@ from pathlib import Path
 
 from amphi_cli.common import CliError
 from amphi_cli.nodes import _prepare_dir, _resolve, _set_environment
-from amphi_cli.orchestrator.plan import write_scenario
 from amphi_cli.run import add_discovery_range
-from amphi_formation.actuation import DEFAULT_HEARTBEAT_S, WATCHDOG_PER_HEARTBEAT
-from amphi_msgs_py import topics
-from amphi_ros.params import ANY_NODE, write_params
-from amphi_thrusters.layer import DEFAULT_WATCHDOG_S
+from amphi_formation.heartbeat import DEFAULT_HEARTBEAT_S, DEFAULT_WATCHDOG_S, WATCHDOG_PER_HEARTBEAT
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -50,6 +46,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run_thrusters(args: argparse.Namespace) -> int:
+    from amphi_cli.orchestrator.plan import write_scenario  # imported here: `amphi thrusters --help` loads no rclpy
+    from amphi_msgs_py import topics
+    from amphi_ros.params import ANY_NODE, write_params
+
     sc = _resolve(args)
     rid = args.robot_id
     if rid not in sc.ids:

@@ -11,8 +11,8 @@ import pytest
 
 from amphi_cli import check
 from amphi_cli import main as main_module
-from amphi_cli import run as run_module
 from amphi_cli.main import EXIT_CONTACT, EXIT_INTERNAL, EXIT_NO_FORMATION, EXIT_STATUSES, EXIT_USAGE, main
+from amphi_cli.orchestrator import session
 from amphi_cli.orchestrator.session import RunOutcome
 from amphi_formation import limits
 from amphi_formation.scenario import load_scenario
@@ -68,7 +68,7 @@ def test_run_exits_like_simulate_on_contact_and_no_formation(monkeypatch: pytest
                                                             sets: dict[str, object], flag: str, code: int) -> None:
     summary = run_batch(load_scenario(CONFIG / scenario, sets)).summary  # what the ROS run would end with
 
-    monkeypatch.setattr(run_module.session, "run", lambda opts: RunOutcome(0, summary=summary))
+    monkeypatch.setattr(session, "run", lambda opts: RunOutcome(0, summary=summary))
     argv = ["run", str(CONFIG / scenario), "--run-dir", str(tmp_path / "run")]
     assert main(argv) == code
     assert ("contact" if code == EXIT_CONTACT else "no formation") in capsys.readouterr().err

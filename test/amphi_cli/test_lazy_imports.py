@@ -8,6 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from amphi_cli.main import COMMANDS
+
 REPO = Path(__file__).resolve().parents[2]
 PROBE = """
 import contextlib, io, json, sys
@@ -37,3 +41,11 @@ def test_simulate_imports_the_engine_but_no_plotting_ros_images_or_worker_pool()
     loaded = loaded_after("simulate", "config/paper_tuned.yaml")
     assert {"numpy", "amphi_sim", "amphi_formation"} <= loaded
     assert not loaded & HEAVY, loaded & HEAVY
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_command_help_imports_neither_numpy_yaml_nor_anything_heavy(command: str) -> None:
+    """``amphi <command> --help`` builds one parser: argparse and light modules only, whatever the command runs."""
+    loaded = loaded_after(command, "--help")
+    heavy = HEAVY | {"numpy", "yaml", "amphi_sim"}
+    assert not loaded & heavy, loaded & heavy
