@@ -10,9 +10,8 @@ import sys
 from amphi_cli.common import CliError, add_outcome_options, check_outcome_options, outcome_status
 from amphi_cli.ros_network import DISCOVERY_RANGES
 from amphi_formation.heartbeat import DEFAULT_HEARTBEAT_S
+from amphi_live.address import DEFAULT as LIVE_DEFAULT  # socket only: a run without --live loads no foxglove
 from amphi_ros.modes import MODES
-
-LIVE_DEFAULT = "127.0.0.1:8765"  # = amphi_live.address.DEFAULT (not imported: a run without --live needs no foxglove)
 
 
 def add_discovery_range(p: argparse.ArgumentParser) -> None:

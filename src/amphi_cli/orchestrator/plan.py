@@ -31,6 +31,7 @@ from amphi_cli.outputs import output_dir, output_file
 from amphi_formation.actuation import DEFAULT_HEARTBEAT_S
 from amphi_formation.limits import MAX_RUN_PROCESSES, MAX_RUN_ROBOTS
 from amphi_formation.scenario import Scenario, ScenarioError, check_recording, require_gamma_ok
+from amphi_live.address import DEFAULT as LIVE_DEFAULT_ADDRESS
 from amphi_msgs_py import topics
 from amphi_ros.params import MODES, node_params, perception_params, wall_clock, write_params
 from amphi_ros.recorder_node import recorder_command, recorder_params
@@ -39,7 +40,6 @@ ROSTER_FILE = "roster.json"  # the participants of the run's nodes (amphi_cli.or
 SIM_CHILD = "sim"
 RECORDER_CHILD = "recorder"
 LIVE_CHILD = "live"
-LIVE_DEFAULT_ADDRESS = "127.0.0.1:8765"  # amphi_live.address.DEFAULT
 PERCEPTION_CHILD = "perception"  # + robot id: the child of robot i's perception node (image sensing)
 
 
