@@ -55,8 +55,8 @@ MAX_RUN_BYTES = 2 * 2**30
 """What a run records (bytes, estimated by ``amphi_formation.scenario.bounds.run_bytes``): the events of every
 sample, and the trajectory, the commands and the per-sample metrics of a run that keeps them."""
 KEEP_TRAJECTORY_BYTES = 1 << 29
-"""A batch run whose positions and commands would take more (512 MB) streams its state metrics instead of keeping
-them (10,000 robots × 6000 samples would keep 2.9 GB); a ROS run (the sim node) always keeps them."""
+"""A batch run whose positions, commands and headings would take more (512 MB) streams its state metrics instead of
+keeping them (10,000 robots × 6000 samples would keep 3.4 GB); a ROS run (the sim node) always keeps them."""
 
 # ---- commands ------------------------------------------------------------------------------------------------
 MAX_SWEEP_POINTS = 10_000

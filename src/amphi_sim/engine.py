@@ -118,8 +118,10 @@ def run_batch_with(sc: Scenario, *, neighbour_search: bool, trajectory: bool | N
     B = len(controlled)
     positions = np.empty((N + 1, n, 3)) if keep else None
     p = sc.initial_positions()
-    yaws = np.empty((N + 1, B))
-    yaws[0] = yaw
+    # the heading history is part of the trajectory: (N+1, B) float64 is another 480 MB at 10,000 robots x 6000 samples
+    yaws = np.empty((N + 1, B)) if keep else None
+    if yaws is not None:
+        yaws[0] = yaw
     events = np.zeros((N, m), dtype=bool)
     commands = np.empty((N, B, 3)) if keep else None
     missing = np.zeros(m, dtype=np.int64)
@@ -168,7 +170,8 @@ def run_batch_with(sc: Scenario, *, neighbour_search: bool, trajectory: bool | N
         if out.rate is not None:
             yaw = integrate_yaw(yaw, out.rate, sc.dt)
             psi = psi if imu is not None else advance_yaw(psi, out.rate, sc.dt)  # dead reckoning
-        yaws[k + 1] = yaw
+        if yaws is not None:
+            yaws[k + 1] = yaw
     if stream is not None:
         stream.add(p)
     elif positions is not None:

@@ -131,7 +131,7 @@ def test_timing_bounds(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ScenarioError, match="more than 10,000,000 samples"):
         from_dict(scenario(duration=1e300, dt=1e-3))
 
-    assert run_bytes(400_000, 4, 3, 4) == 81_600_200  # paper_tuned for 4000 s: 82 MB
+    assert run_bytes(400_000, 4, 3, 4) == 91_200_224  # paper_tuned for 4000 s: 91 MB (headings included)
     monkeypatch.setattr(bounds, "MAX_RUN_BYTES", 2**26)
     with pytest.raises(ScenarioError, match=r"duration: a run of 400,000 samples .* about 0.1 GiB, more than"):
         from_dict(scenario(duration=4000.0))
@@ -143,7 +143,7 @@ def test_a_streamed_batch_run_is_bounded_by_its_events_a_ros_run_by_everything(m
     checks again (check_recording), as `amphi run` does before it starts anything."""
     monkeypatch.setattr(bounds, "KEEP_TRAJECTORY_BYTES", 2**20)
     monkeypatch.setattr(bounds, "MAX_RUN_BYTES", 2**22)
-    sc = from_dict(scenario(duration=4000.0))  # 400,000 samples: trajectory 67 MB (streamed), events 1.6 MB
+    sc = from_dict(scenario(duration=4000.0))  # 400,000 samples: trajectory 77 MB (streamed), events 1.6 MB
     assert not bounds.keeps_trajectory(sc)
     assert run_bytes(sc.samples, sc.n, len(sc.controlled), sc.m, keep_trajectory=False) == 400_000 * sc.m
     with pytest.raises(ScenarioError, match=r"duration: a run of 400,000 samples .* about 0.1 GiB, more than"):

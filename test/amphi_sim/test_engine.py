@@ -119,6 +119,7 @@ def test_streamed_metrics_equal_the_kept_trajectory(name: str) -> None:
     sc = load_scenario(CONFIG / f"{name}.yaml")
     kept, streamed = run_batch(sc, trajectory=True), run_batch(sc, trajectory=False)
     assert streamed.positions is None and streamed.commands is None
+    assert streamed.yaws is None and kept.yaws is not None  # the heading history is trajectory too (480 MB there)
     assert kept.positions is not None and streamed.final_positions is not None
     assert np.array_equal(kept.positions[-1], streamed.final_positions)
     assert np.array_equal(kept.events, streamed.events)

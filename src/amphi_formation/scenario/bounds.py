@@ -21,12 +21,12 @@ PATH_EVALUATIONS = 200_000  # at most this many path evaluations in all (fewer p
 
 
 def trajectory_bytes(samples: int, n: int, controlled: int) -> int:
-    """Bytes of a run's positions (N+1, n, 3) and commands (N+1, B, 3) as float64."""
-    return 8 * 3 * (samples + 1) * (n + controlled)
+    """Bytes of a run's positions (N+1, n, 3), commands (N+1, B, 3) and headings (N+1, B) as float64."""
+    return 8 * (samples + 1) * (3 * n + 4 * controlled)
 
 
 def keeps_trajectory(sc: Scenario) -> bool:
-    """Whether the batch engine keeps this scenario's positions and commands by default (``run_batch``): when
+    """Whether the batch engine keeps this scenario's positions, commands and headings by default (``run_batch``): when
     they fit in ``KEEP_TRAJECTORY_BYTES``, or always with obstacles (their clearance metric needs the positions)."""
     return bool(sc.obstacles) or trajectory_bytes(sc.samples, sc.n, len(sc.controlled)) <= KEEP_TRAJECTORY_BYTES
 
