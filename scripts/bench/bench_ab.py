@@ -1,10 +1,12 @@
-"""This tree against another one (a git worktree of an earlier commit), alternating runs: lockstep speed and CPU,
-robot CPU in realtime. For a change that is a few per cent: the machine drifts more than that between two
-benchmark sessions, so both trees run interleaved (ABBA order) under the same load.
+"""This tree against another one (a git worktree of an earlier commit) or against itself under other environment
+variables, alternating runs: lockstep speed and CPU, robot CPU in realtime. For a change that is a few per cent: the
+machine drifts more than that between two benchmark sessions, so both sides run interleaved (ABBA order) under the
+same load.
 
     git worktree add --detach /tmp/base <commit>
     python scripts/bench/bench_ab.py --base /tmp/base                       # 4 lockstep pairs, 2 realtime pairs
     python scripts/bench/bench_ab.py --base /tmp/base --pairs 6 --realtime-pairs 0
+    python scripts/bench/bench_ab.py --base-env RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS --realtime-pairs 0
 
 Rows per tree: ``lockstep``: ``amphi run config/paper_tuned.yaml`` (a process per robot): the sim's
 ``sim_per_wall`` and the CPU seconds of the whole run (user + sys of the orchestrator and every child, from
@@ -34,15 +36,26 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def lockstep_once(src: Path) -> dict[str, float]:
-    os.environ["PYTHONPATH"] = str(src)  # the run's processes inherit it (ros_env copies os.environ)
+ENV_KEYS: set[str] = set()  # every variable some side sets (unset for the other)
+
+
+def _use(src: Path, env: dict[str, str]) -> None:
+    """The run's processes inherit os.environ (ros_env copies it): this side's src and variables."""
+    os.environ["PYTHONPATH"] = str(src)
+    for key in ENV_KEYS:
+        os.environ.pop(key, None)
+    os.environ.update(env)
+
+
+def lockstep_once(src: Path, env: dict[str, str]) -> dict[str, float]:
+    _use(src, env)
     c0 = _children_cpu()
     summary = run_to_end(CONFIG / "paper_tuned.yaml", "--ready-timeout", "180")
     return {"speed": float(summary["extra"]["sim_per_wall"]), "cpu_s": _children_cpu() - c0, "load": load1()}
 
 
-def realtime_once(src: Path, duration: float) -> dict[str, float]:
-    os.environ["PYTHONPATH"] = str(src)
+def realtime_once(src: Path, env: dict[str, str], duration: float) -> dict[str, float]:
+    _use(src, env)
     got = realtime_run(0.02, 0.5, duration, 8.0)
     return {"core": got["core"], "main_thread_core": got["main_thread_core"],
             "callbacks_core": got["receive_core"] + got["math_core"] + got["publish_core"], "load": load1()}
@@ -57,35 +70,46 @@ def _commit(tree: Path) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--base", type=Path, required=True, help="the other source tree (its src/ is imported)")
+    ap.add_argument("--base", type=Path, default=REPO, help="the other source tree (its src/ is imported; default "
+                    "this one)")
+    ap.add_argument("--base-env", action="append", default=[], metavar="KEY=VALUE",
+                    help="an environment variable of the base side's runs (repeatable)")
     ap.add_argument("--pairs", type=int, default=4, help="lockstep runs per tree (interleaved)")
     ap.add_argument("--realtime-pairs", type=int, default=2, help="realtime runs per tree (interleaved)")
     ap.add_argument("--duration", type=float, default=30.0, help="realtime run length, s")
     ap.add_argument("--json", metavar="FILE", help="write here instead of scripts/bench/results/bench_ab.json")
     args = ap.parse_args(argv)
+    base_env = dict(item.split("=", 1) for item in args.base_env if "=" in item)
+    if len(base_env) != len(args.base_env):
+        ap.error("--base-env: expected KEY=VALUE")
+    ENV_KEYS.update(base_env)
+    if args.base.resolve() == REPO and not base_env:
+        ap.error("--base: another tree, or --base-env for this one")
     trees = {"base": args.base.resolve(), "this": REPO}
-    for tree in trees.values():
+    envs = {"base": base_env, "this": {}}
+    for tree in set(trees.values()):
         if not (tree / "src" / "amphi_cli").is_dir():
             ap.error(f"--base: {tree} has no src/amphi_cli")
         subprocess.run([sys.executable, "-m", "compileall", "-q", str(tree / "src")], check=True,
                        stdout=subprocess.DEVNULL)
-    saved = os.environ.get("PYTHONPATH")
+    saved = {key: os.environ.get(key) for key in ("PYTHONPATH", *ENV_KEYS)}
     runs: dict[str, dict[str, list[dict[str, float]]]] = {t: {"lockstep": [], "realtime": []} for t in trees}
     try:
         for i in range(max(args.pairs, args.realtime_pairs)):
             order = list(trees) if i % 2 == 0 else list(reversed(trees))  # ABBA: drift cancels
             for name in order:
                 if i < args.pairs:
-                    runs[name]["lockstep"].append(lockstep_once(trees[name] / "src"))
+                    runs[name]["lockstep"].append(lockstep_once(trees[name] / "src", envs[name]))
                     print(f"  {name} lockstep {runs[name]['lockstep'][-1]}", flush=True)
                 if i < args.realtime_pairs:
-                    runs[name]["realtime"].append(realtime_once(trees[name] / "src", args.duration))
+                    runs[name]["realtime"].append(realtime_once(trees[name] / "src", envs[name], args.duration))
                     print(f"  {name} realtime {runs[name]['realtime'][-1]}", flush=True)
     finally:
-        if saved is None:
-            os.environ.pop("PYTHONPATH", None)
-        else:
-            os.environ["PYTHONPATH"] = saved
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
     def med(rows: list[dict[str, float]], key: str) -> float | None:
         return statistics.median(r[key] for r in rows) if rows else None
@@ -93,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     table: list[dict[str, Any]] = []
     for name, tree in trees.items():
         ls, rt = runs[name]["lockstep"], runs[name]["realtime"]
-        table.append({"tree": f"{name} {_commit(tree)}", "speed": med(ls, "speed"),
+        label = f"{name} {_commit(tree)}" + "".join(f" {k}={v}" for k, v in envs[name].items())
+        table.append({"tree": label, "speed": med(ls, "speed"),
                       "speeds": " ".join(f"{r['speed']:.2f}" for r in ls), "cpu_s": med(ls, "cpu_s"),
                       "core": med(rt, "core"), "thread": med(rt, "main_thread_core"),
                       "callbacks": med(rt, "callbacks_core")})
