@@ -136,7 +136,7 @@ class LeanExecutor:
         self._services = handles(e for n in nodes for e in n._services)
         # Not waited on: the default QoS-event handlers rclpy gives every node's own /parameter_events publisher.
         # Nothing of ours reads parameter events, and each handler costs two Python calls per wake-up (an idle
-        # spin_once of a 6-subscription node: 41-44 µs with them, 21-33 µs without).
+        # spin_once of a 6-subscription node, alternating in one process: 25 µs minimum with them, 14 µs without).
         unused = {id(h) for n in nodes for h in _parameter_event_handlers(n)}
         self._waitables = [w for n in nodes for w in n.waitables if id(w) not in unused]
         extra = NumberOfEntities()
