@@ -16,7 +16,7 @@ Rows (the figure, and what it is measured against in the same run):
   script of the same run (scripts/bench/_plain_numpy.py), alternating; median wall and peak RSS (GNU time); both
   with the bytecode cache (``side_by_side``).
 * ``startup``: ``amphi --help``, the whole process, next to ``python -c pass`` (the interpreter with the venv's
-  site hooks: the floor).
+  site hooks: the floor), and ``amphi <command> --help`` of every command (the range of their medians).
 * ``lockstep``: sim seconds per wall second of a lockstep ``amphi run config/paper_tuned.yaml`` (a process per
   robot), and the floor measured right after: the round trip of the sim's per-sample exchange alone (a cloud to
   each of 3 echo nodes, wait for the 3 answers; scripts/bench/_echo.py ping), as a real-time factor dt / p50.
@@ -99,12 +99,18 @@ def side_by_side(cmds: dict[str, list[str]], repeats: int) -> dict[str, dict[str
 
 
 def row_startup(args: argparse.Namespace) -> dict[str, Any]:
+    from amphi_cli.main import COMMANDS
+
     load0 = load1()
-    got = side_by_side({"amphi": [PY, "-m", "amphi_cli.main", "--help"], "python": [PY, "-c", "pass"]},
-                       args.repeats)
+    cmds = {"amphi": [PY, "-m", "amphi_cli.main", "--help"], "python": [PY, "-c", "pass"]}
+    cmds.update({f"{c} --help": [PY, "-m", "amphi_cli.main", c, "--help"] for c in COMMANDS})
+    got = side_by_side(cmds, args.repeats)
     a, p = got["amphi"], got["python"]
+    subs = {c: got[f"{c} --help"]["wall_median_s"] for c in COMMANDS}
+    slowest = max(subs, key=lambda c: subs[c])
     return {"figure": "`amphi --help`, whole process", "today": "0.78 s",
-            "measured": f"{a['wall_median_s']:.2f} s ({a['rss_mb']:.0f} MB)",
+            "measured": f"{a['wall_median_s']:.2f} s ({a['rss_mb']:.0f} MB); every `amphi <command> --help` "
+                        f"{min(subs.values()):.2f}-{subs[slowest]:.2f} s (slowest: {slowest})",
             "reference": f"`python -c pass` {p['wall_median_s']:.2f} s",
             "target": "<= 0.25 s", "met": a["wall_median_s"] <= 0.25, "load": f"{load0:.1f}/{load1():.1f}",
             "command": "amphi --help", "data": got}
