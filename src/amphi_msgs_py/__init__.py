@@ -3,7 +3,12 @@
 Topic, frame and node names (:mod:`.topics`), QoS profiles (:mod:`.qos`), message <-> numpy conversions
 (:mod:`.convert`) and validation of incoming messages (:mod:`.validate`). Uses only standard ROS 2 message
 types; imports rclpy message classes and QoS types but never creates a context or node.
+
+The QoS profiles are re-exported lazily (``amphi_msgs_py.cmd_qos`` imports :mod:`.qos`, and with it rclpy, on first
+use): the names, conversions and checks need no rclpy, so neither does ``amphi report`` reading a bag.
 """
+
+from typing import TYPE_CHECKING, Any
 
 from amphi_msgs_py.convert import (
     CLOUD_FIELDS,
@@ -34,17 +39,6 @@ from amphi_msgs_py.convert import (
     twist_stamped,
     vector3_stamped,
     vector3_to_np,
-)
-from amphi_msgs_py.qos import (
-    clock_qos,
-    cmd_qos,
-    diagnostics_qos,
-    event_qos,
-    imu_qos,
-    latched_qos,
-    markers_qos,
-    pose_qos,
-    stereo_qos,
 )
 from amphi_msgs_py.topics import (
     CLOCK,
@@ -87,6 +81,31 @@ from amphi_msgs_py.validate import (
     check_vector,
     read_cloud,
 )
+
+if TYPE_CHECKING:
+    from amphi_msgs_py.qos import (
+        clock_qos,
+        cmd_qos,
+        diagnostics_qos,
+        event_qos,
+        imu_qos,
+        latched_qos,
+        markers_qos,
+        pose_qos,
+        stereo_qos,
+    )
+
+_QOS_NAMES = frozenset({"clock_qos", "cmd_qos", "diagnostics_qos", "event_qos", "imu_qos", "latched_qos",
+                        "markers_qos", "pose_qos", "stereo_qos"})
+
+
+def __getattr__(name: str) -> Any:
+    if name in _QOS_NAMES:
+        from amphi_msgs_py import qos
+
+        return getattr(qos, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "CLOCK",

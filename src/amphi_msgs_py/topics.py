@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable
-from typing import Any, NamedTuple, SupportsIndex
+from typing import TYPE_CHECKING, Any, NamedTuple, SupportsIndex
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
-from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header
 from visualization_msgs.msg import MarkerArray
 
-from amphi_msgs_py import qos
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
 
 WORLD_FRAME = "world"
 """Fixed frame of ground-truth poses (metres, radians)."""
@@ -258,6 +258,8 @@ def all_topics(
     robots whose IMU topic the run uses (after the per-robot topics). ``lockstep`` selects the stereo and IMU QoS.
     Each entry unpacks as ``(topic, type_string, msg_class, qos)``.
     """
+    from amphi_msgs_py import qos  # imported here: the names and types above need no rclpy (`amphi report`)
+
     ids = sorted({_robot_id(i) for i in robot_ids})
     specs = [
         _spec(CLOCK, Clock, qos.clock_qos()),

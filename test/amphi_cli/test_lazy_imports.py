@@ -49,3 +49,19 @@ def test_command_help_imports_neither_numpy_yaml_nor_anything_heavy(command: str
     loaded = loaded_after(command, "--help")
     heavy = HEAVY | {"numpy", "yaml", "amphi_sim"}
     assert not loaded & heavy, loaded & heavy
+
+
+def test_report_reads_a_bag_without_rclpy(tmp_path: Path) -> None:
+    """``amphi report BAG`` reads the bag with rosbags: the wire contract's names, conversions and checks come
+    without rclpy (amphi_msgs_py re-exports its QoS profiles lazily), and so do the plots' numpy and matplotlib."""
+    from test_report import reshaping_scenario_text, write_bag
+
+    from amphi_formation.scenario import parse_scenario
+    from amphi_sim.engine import run_batch
+
+    text = reshaping_scenario_text()
+    bag = tmp_path / "bag"
+    write_bag(bag, text, run_batch(parse_scenario(text)))
+    loaded = loaded_after("report", str(bag), "--out", str(tmp_path / "plots"))
+    assert {"numpy", "rosbags", "matplotlib"} <= loaded
+    assert "rclpy" not in loaded
