@@ -164,6 +164,14 @@ def write_results(name: str, rows: Sequence[dict[str, Any]], info: dict[str, Any
     return out
 
 
+def publish_table(name: str, rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str, str]],
+                  extra: dict[str, Any] | None = None, path: Path | None = None) -> Path:
+    """Print the machine, the table and the command that reproduces it; write ``results/<name>.json``."""
+    info = machine_info()
+    print(f"\n{machine_line(info)}\n{format_table(rows, columns)}\n\nreproduce: {command_line()}")
+    return write_results(name, rows, info, extra, path)
+
+
 def add_src_to_path() -> None:
     """Let the scripts run from a checkout without the package installed."""
     src = str(REPO / "src")

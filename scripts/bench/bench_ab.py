@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from _common import REPO, command_line, format_table, machine_info, machine_line, write_results
+from _common import REPO, publish_table
 from _ros import CONFIG, load1, run_to_end
 from bench_targets import realtime_run
 
@@ -125,9 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     columns = [("tree", "tree", ""), ("speed", "lockstep x (median)", ".2f"), ("speeds", "runs", ""),
                ("cpu_s", "run CPU s (median)", ".1f"), ("core", "robot 1 core, realtime 50 Hz", ".4f"),
                ("thread", "node thread", ".4f"), ("callbacks", "sample callbacks", ".4f")]
-    info = machine_info()
-    print(f"\n{machine_line(info)}\n{format_table(table, columns)}\n\nreproduce: {command_line()}")
-    write_results("bench_ab", table, info, {"runs": runs}, Path(args.json) if args.json else None)
+    publish_table("bench_ab", table, columns, {"runs": runs}, Path(args.json) if args.json else None)
     return 0
 
 

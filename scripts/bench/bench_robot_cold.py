@@ -19,12 +19,12 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
-from _common import command_line, format_table, machine_info, machine_line, write_results
-from _ros import CONFIG, amphi_run, child_pids, cpu_seconds, wait_done, wait_ready
+from _common import publish_table
+from _ros import CONFIG, amphi_run, wait_done
+from bench_targets import realtime_run
 
 PHASES = ("receive_us", "math_us", "publish_us")
 
@@ -42,24 +42,14 @@ def lockstep_case() -> dict[str, float]:
         return _phases(run.run_dir)
 
 
-def realtime_case(pin: bool, duration: float = 30.0, warmup: float = 8.0) -> dict[str, float]:
-    extra = ["--mode", "realtime", "--set", "dt=0.02", "--duration", str(duration), "--ready-timeout", "180",
-             "--cmd-heartbeat", "0.5"]
-    with amphi_run(CONFIG / "paper_tuned.yaml", *extra, workdir=Path(tempfile.mkdtemp(prefix="amphi_cold_"))) as run:
-        wait_ready(run, 240)
-        pids = child_pids(run.run_dir)
-        if pin:
-            for name, pid in pids.items():
-                subprocess.run(["taskset", "-a", "-p", "-c", "1" if name == "robot1" else "0", str(pid)],
-                               check=True, capture_output=True)
-        time.sleep(warmup)
-        pid = pids["robot1"]
-        c0, t0 = cpu_seconds(pid), time.monotonic()
-        time.sleep(duration - warmup - 3.0)
-        core = (cpu_seconds(pid) - c0) / (time.monotonic() - t0)
-        if wait_done(run, duration + 120) != 0:
-            raise RuntimeError(run.stderr()[-3000:])
-        return {"core": core, **_phases(run.run_dir)}
+def realtime_case(pin: bool, duration: float = 30.0) -> dict[str, float]:
+    def pin_robot1(pids: dict[str, int]) -> None:  # robot 1 alone on CPU 1, the rest of the run on CPU 0
+        for name, pid in pids.items():
+            subprocess.run(["taskset", "-a", "-p", "-c", "1" if name == "robot1" else "0", str(pid)],
+                           check=True, capture_output=True)
+
+    got = realtime_run(0.02, 0.5, duration, 8.0, on_ready=pin_robot1 if pin else None)
+    return {"core": got["core"], **{key: got[key] for key in PHASES}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,9 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     columns = [("case", "case", ""), ("runs", "runs", ""), ("receive_us", "receive µs", ".0f"),
                ("math_us", "math µs", ".0f"), ("publish_us", "publish µs", ".0f"),
                ("sample_us", "sample callbacks µs", ".0f"), ("core", "robot 1 process, core", ".4f")]
-    info = machine_info()
-    print(f"\n{machine_line(info)}\n{format_table(rows, columns)}\n\nreproduce: {command_line()}")
-    write_results("bench_robot_cold", rows, info, {"runs": cases}, Path(args.json) if args.json else None)
+    publish_table("bench_robot_cold", rows, columns, {"runs": cases}, Path(args.json) if args.json else None)
     return 0
 
 

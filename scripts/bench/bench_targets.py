@@ -36,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -130,15 +131,20 @@ def row_simulate(args: argparse.Namespace) -> dict[str, Any]:
             "command": "amphi simulate config/paper_tuned.yaml", "ratio": ratio, "data": got}
 
 
-def realtime_run(dt: float, heartbeat_s: float, duration: float, warmup: float) -> dict[str, Any]:
-    """A realtime paper_tuned run at 1x; robot 1's CPU over the run after ``warmup`` s, and the summary."""
+def realtime_run(dt: float, heartbeat_s: float, duration: float, warmup: float,
+                 on_ready: Callable[[dict[str, int]], None] | None = None) -> dict[str, Any]:
+    """A realtime paper_tuned run at 1x; robot 1's CPU over the run after ``warmup`` s, and the summary.
+    ``on_ready(pids)``: called with the run's child PIDs once every node is ready (e.g. to pin them)."""
     extra = ["--mode", "realtime", "--set", f"dt={dt!r}", "--duration", str(duration), "--ready-timeout", "180",
              "--cmd-heartbeat", str(heartbeat_s)]
     with amphi_run(CONFIG / "paper_tuned.yaml", *extra,
                    workdir=Path(tempfile.mkdtemp(prefix="amphi_targets_"))) as run:
         wait_ready(run, 240)
+        pids = child_pids(run.run_dir)
+        if on_ready is not None:
+            on_ready(pids)
         time.sleep(warmup)
-        pid = child_pids(run.run_dir)["robot1"]
+        pid = pids["robot1"]
         c0, th0, t0 = cpu_seconds(pid), thread_cpu(pid), time.monotonic()
         time.sleep(max(1.0, duration - warmup - 3.0))
         th1, c1, elapsed = thread_cpu(pid), cpu_seconds(pid), time.monotonic() - t0
@@ -151,11 +157,11 @@ def realtime_run(dt: float, heartbeat_s: float, duration: float, warmup: float) 
         summary = run.summary()
         status = json.loads((run.run_dir / "robot1.status.json").read_text())
     rate = 1.0 / dt  # the node's own per-sample CPU counters (µs per computed sample) as cores at this rate
-    phases = {f"{key}_core": float(status.get(f"{key}_us", "nan")) * rate / 1e6
-              for key in ("receive", "math", "publish")}
+    phases_us = {f"{key}_us": float(status.get(f"{key}_us", "nan")) for key in ("receive", "math", "publish")}
+    phases = {key.replace("_us", "_core"): us * rate / 1e6 for key, us in phases_us.items()}
     main_thread = threads.get("python", 0.0)
     return {"core": core, "main_thread_core": main_thread, "dds_threads_core": core - main_thread,
-            "threads_core": threads, "samples": summary["samples"], **phases,
+            "threads_core": threads, "samples": summary["samples"], **phases, **phases_us,
             "commands_sent": status.get("commands_sent"),
             "messages": [r["command_messages"] for r in summary["robots"]],
             "updates": [r["updates"] for r in summary["robots"]],
