@@ -8,6 +8,12 @@ once ``heartbeat_samples`` samples have passed without a send, which is what kee
 
 One rule for every caller: the robot loop gates its own command with it (one robot), the batch engine counts with
 it what each robot would send (every robot at once).
+
+Optional, off by default: a *deadband* (``actuation.deadband``, m/s; ``CommandHold``). The controller then keeps
+its last command until the new one moved more than the deadband away from it (send-on-delta), so the APF's small
+sample-to-sample changes near d0 no longer re-drive the thrusters. Unlike the gate this changes what the robot
+drives, so it runs inside the controller, where the batch engine, the simulator's lockstep robots and a realtime
+robot all take it from.
 """
 
 from __future__ import annotations
@@ -34,6 +40,40 @@ def heartbeat_samples(heartbeat_s: float, dt: float) -> int:
     if not heartbeat_s > 0.0:
         return 0
     return max(1, round(heartbeat_s / dt))
+
+
+class CommandHold:
+    """Send-on-delta for B robots' world-frame commands: a robot keeps its held command until the new one is more
+    than ``deadband`` m/s (Euclidean) away from it, or ``force`` says so (the safety filter changed it: a filtered
+    command is never replaced by an older one). The first command is always taken. ``deadband`` 0: every command
+    passes as it is (the same array, no copy)."""
+
+    def __init__(self, robots: int, deadband: float) -> None:
+        if not 0.0 <= deadband < float("inf"):
+            raise ValueError(f"deadband: must be >= 0 m/s, got {deadband!r}")
+        self.deadband = deadband
+        self._band2 = deadband * deadband
+        self._held = np.full((robots, 3), np.nan)  # (B, 3) the commands in force; NaN: none yet (always moved)
+        self._held.flags.writeable = False
+
+    def apply(self, u: NDArray[np.float64], force: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
+        """The commands (B, 3) m/s in force after the computed ``u`` (B, 3): the same array object as the last call's
+        while no robot's command moved (callers rely on that to skip unchanged work), else a new read-only one."""
+        if not self._band2:
+            return u
+        held = self._held
+        d = u - held
+        # elementwise, the same operations for one robot or many: a robot node and the batch engine decide alike
+        moved = ~(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= self._band2)  # NaN: the first
+        if force is not None:
+            moved |= force
+        if not np.count_nonzero(moved):
+            return held
+        out = held.copy()
+        out[moved] = u[moved]
+        out.flags.writeable = False
+        self._held = out
+        return out
 
 
 class CommandGate:

@@ -30,7 +30,8 @@ def make_controller(sc: Scenario, robots: Sequence[int]) -> FleetController:
     return FleetController(robots=list(robots), n=sc.n, edges=sc.edge_set, target_edges=sc.target_edges(),
                            trigger_policy=sc.trigger, apf=sc.apf, omega=sc.omega, u_max=sc.u_max, dt=sc.dt,
                            order=sc.order, feedforward=sc.feedforward_spec(), heading=heading, rigs=rigs,
-                           lost_after=sc.lost_after, safety=safety, restart_on_reshape=sc.restart_threshold)
+                           lost_after=sc.lost_after, safety=safety, restart_on_reshape=sc.restart_threshold,
+                           deadband=sc.command_deadband)
 
 
 def initial_changes(sc: Scenario) -> list[TargetChange]:

@@ -13,6 +13,9 @@ Optional, off by default (docs/design.md §16, §17): the turn-rate law of robot
 (``heading``, ``amphi_formation.heading.TurnLaw``: a rate per robot on top of the velocity command) and the lost-edge
 rule (``lost_after``, ``amphi_formation.lost_edges``: a sensor that has not measured an edge for that long sends a
 loss event, Δe_l = 0, which drops the edge's term at its head until the edge is measured again).
+With a deadband (``deadband`` m/s, ``amphi_formation.actuation.CommandHold``, docs/design.md §21.1) a robot keeps its
+last command until the computed one moves farther from it: ``step``'s and ``redrive``'s ``u`` are the commands in
+force, what the robot drives.
 
 Perception comes dense (``step``: every robot's measurement of every slot, what a robot node receives) or as a
 sorted pair list (``step_pairs``: what the batch engine builds with a spatial neighbour search for large fleets).
@@ -27,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from amphi_formation.actuation import CommandHold
 from amphi_formation.control import ApfParams, apf_velocity_or_none, apf_velocity_pairs_or_none, combine, norm3
 from amphi_formation.heading import HeadingSpec, TurnLaw
 from amphi_formation.lost_edges import LostEdges
@@ -135,6 +139,7 @@ class FleetController:
     lost_after: float | None = None  # s without a measurement before an edge is dropped (None: never)
     safety: SafetyFilter | None = None  # the safety filter between the command and the saturation (docs/design.md §18)
     restart_on_reshape: bool = False  # a formation change restarts the threshold's time origin (design §4.4)
+    deadband: float = 0.0  # m/s: keep the last command until the new one is farther away (0: every change)
     sensed: NDArray[np.int64] = field(init=False)  # global indices of edges sensed here
     headed: NDArray[np.int64] = field(init=False)  # global indices of edges headed here
     delta_hat_sent: NDArray[np.float64] = field(init=False)  # (m_s, 3) sensor's copy of Δê
@@ -191,6 +196,8 @@ class FleetController:
         self.lost_edges = None if self.lost_after is None else \
             LostEdges(len(self.sensed), max(1, round(self.lost_after / self.dt)))
         self.turn = self._init_turn()
+        self.hold = CommandHold(len(self._slot), self.deadband)
+        self._event_slots: list[int] = []  # with a deadband: robots whose Δê changed since the last command
 
     def _init_turn(self) -> TurnLaw | None:
         """The turn law over the robots that need one; None when no robot turns."""
@@ -267,7 +274,7 @@ class FleetController:
         if self.feedforward is not None:
             self._updated[:] = False
         self._apply_pending()
-        return self._command(self._last_apf)
+        return self._hold(self._command(self._last_apf))
 
     def step(self, k: int, rel: NDArray[np.float64], valid: NDArray[np.bool_],
              yaw: NDArray[np.float64] | None = None) -> StepOutput:
@@ -351,11 +358,24 @@ class FleetController:
         else:
             fired, values, missing = self._sense(k, m_head, m_tail, v_head, v_tail)
             u = self._command(self._apf_now(apf))
+        u = self._hold(u)
         if ff:
             self._dead_reckoning = self._dead_reckoning + self.dt * u
         lost = None if self.lost_edges is None else self.sensed[self.lost_edges.lost]
         filtered = None if self.safety is None else self._filtered.copy()
         return StepOutput(u, fired, values, missing, lost=lost, filtered=filtered)
+
+    def _hold(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The commands in force after the computed ``u``: the deadband's hold, except for a robot whose formation term
+        changed (an event: holding it would leave the robot drifting on a stale term, which fires more events) or
+        whose command the safety filter changed."""
+        if not self.deadband:
+            return u
+        force = self._filtered.copy() if self.safety is not None else np.zeros(len(self._slot), dtype=bool)
+        if self._event_slots:
+            force[self._event_slots] = True
+            self._event_slots.clear()
+        return self.hold.apply(u, force)
 
     def _apply_pending(self) -> None:
         """Δê_l of the headed edges takes the events received from other sensors (in arrival order)."""
@@ -363,6 +383,8 @@ class FleetController:
             self._no_field = None  # Δê changes
         for edge, value in self._pending.items():
             self.delta_hat[edge] = value
+            if self.deadband:
+                self._event_slots.append(int(self._head_slot[edge]))
             if self.feedforward is not None:
                 self._updated[self._head_slot[edge]] = True
         self._pending.clear()
@@ -429,6 +451,8 @@ class FleetController:
         local = self._to_local[idx]
         self.delta_hat[fired[local]] = values[local]
         self._no_field = None
+        if self.deadband:
+            self._event_slots.extend(self._head_slot[fired[local]].tolist())
         if self.feedforward is not None:
             self._updated[self._head_slot[fired[local]]] = True
         remote = self._to_pending[idx]

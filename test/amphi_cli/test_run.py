@@ -119,18 +119,22 @@ SHORTER_S = {"pool.yaml": 22.0, "paper_tuned.yaml": 20.0, "fleet_v12.yaml": 20.0
 # reshape through /formation/links, an APF-decided crossing, the 12-robot V in 13 processes), the triangle on the
 # thruster/drag plant (issue 13: the sim node's plant is the batch engine's) and the pool with obstacles and the
 # safety filter (issue 16).
-@pytest.mark.parametrize("scenario", ["paper_fig8.yaml", "paper_tuned.yaml", "stereo_triangle.yaml",
-                                      "moving_target.yaml", "reshape.yaml", "crossing.yaml", "fleet_v12.yaml",
-                                      "drag_triangle.yaml", "pool.yaml"])
-def test_lockstep_run_equals_batch_engine(tmp_path: Path, scenario: str) -> None:
+# paper_tuned with the deadband of event-driven actuation (docs/design.md §21.1): it changes what the robots drive, and
+# the sim must integrate the very commands the batch engine does
+@pytest.mark.parametrize("scenario, extra", [(name, []) for name in (
+    "paper_fig8.yaml", "paper_tuned.yaml", "stereo_triangle.yaml", "moving_target.yaml", "reshape.yaml",
+    "crossing.yaml", "fleet_v12.yaml", "drag_triangle.yaml", "pool.yaml")] + [
+    ("paper_tuned.yaml", ["actuation.deadband=0.02"])], ids=lambda v: v if isinstance(v, str) else "-".join(v))
+def test_lockstep_run_equals_batch_engine(tmp_path: Path, scenario: str, extra: list[str]) -> None:
     out_json = tmp_path / "summary.json"
     run_dir = tmp_path / "run"
     proc = None
     shorter = ["--duration", str(SHORTER_S[scenario])] if scenario in SHORTER_S else []
-    sets = [f"duration={SHORTER_S[scenario]}"] if scenario in SHORTER_S else None
+    sets = ([f"duration={SHORTER_S[scenario]}"] if scenario in SHORTER_S else []) + extra
     try:
         proc = subprocess.run(amphi("run", str(CONFIG / scenario), "--mode", "lockstep", "--domain-id", str(domain()),
-                                    "--run-dir", str(run_dir), "--json", str(out_json), *shorter),
+                                    "--run-dir", str(run_dir), "--json", str(out_json), *shorter,
+                                    *(a for kv in extra for a in ("--set", kv))),
                               capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=280)
     finally:
         kill_all(run_dir, None)
@@ -144,6 +148,9 @@ def test_lockstep_run_equals_batch_engine(tmp_path: Path, scenario: str) -> None
         [(e.edge, e.sensed_by, e.events, e.back_to_back, e.min_inter_event_s) for e in ref.edges]
     assert [(r.robot, r.updates, r.periodic_updates, r.reduction, r.event_messages) for r in ros.robots] == \
         [(r.robot, r.updates, r.periodic_updates, r.reduction, r.event_messages) for r in ref.robots]
+    # what event-driven actuation would send (the sim counts it from the commands it integrates, §21)
+    assert [(r.command_changes, r.command_messages) for r in ros.robots] == \
+        [(r.command_changes, r.command_messages) for r in ref.robots]
     assert ros.min_distance_pair == ref.min_distance_pair
     assert abs(ros.min_distance_m - ref.min_distance_m) <= 1e-9
     assert ros.min_distance_time_s == pytest.approx(ref.min_distance_time_s, abs=1e-12)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from amphi_formation.actuation import CommandGate, SendCounter, heartbeat_samples
+from amphi_formation.actuation import CommandGate, CommandHold, SendCounter, heartbeat_samples
 
 
 def test_heartbeat_in_samples() -> None:
@@ -76,3 +76,36 @@ def test_due_one_is_due_for_one_robot(heartbeat: int) -> None:
     assert scalars.messages.tolist() == arrays.messages.tolist()
     assert scalars.changes.tolist() == arrays.changes.tolist()
     np.testing.assert_array_equal(scalars._last, arrays._last)
+
+
+def test_hold_without_deadband_passes_every_command_as_it_is() -> None:
+    hold = CommandHold(2, 0.0)
+    u = np.array([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]])
+    assert hold.apply(u) is u
+
+
+def test_hold_keeps_a_command_until_the_new_one_moved_beyond_the_deadband() -> None:
+    hold = CommandHold(2, 0.01)
+    first = hold.apply(np.array([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]]))
+    assert first.tolist() == [[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]]  # the first command is always taken
+    near = np.array([[0.106, 0.006, 0.0], [0.0, 0.195, 0.0]])  # 8.5 mm/s and 5 mm/s away: both held
+    assert hold.apply(near) is first  # the same object: nothing moved
+    moved = hold.apply(np.array([[0.111, 0.0, 0.0], [0.0, 0.199, 0.0]]))  # robot 0 is 11 mm/s away now
+    assert moved is not first and moved.tolist() == [[0.111, 0.0, 0.0], [0.0, 0.2, 0.0]]
+    assert not moved.flags.writeable  # shared with the caller's next samples
+    forced = hold.apply(np.array([[0.111, 0.0, 0.0], [0.0, 0.199, 0.0]]), np.array([False, True]))
+    assert forced.tolist() == [[0.111, 0.0, 0.0], [0.0, 0.199, 0.0]]  # a forced robot takes its command
+    with pytest.raises(ValueError, match="deadband"):
+        CommandHold(1, -0.01)
+
+
+def test_hold_decides_one_robot_as_it_decides_it_among_many() -> None:
+    """A robot node holds its own command (B = 1), the batch engine every robot's: the same decisions, bit for bit."""
+    rng = np.random.default_rng(3)
+    steps = np.cumsum(rng.normal(0.0, 0.004, (200, 5, 3)), axis=0)
+    fleet = CommandHold(5, 0.01)
+    alone = [CommandHold(1, 0.01) for _ in range(5)]
+    for u in steps:
+        together = fleet.apply(u)
+        for b, hold in enumerate(alone):
+            assert hold.apply(u[b:b + 1]).tobytes() == together[b:b + 1].tobytes()

@@ -307,30 +307,32 @@ def test_realtime_remote_event_redrives_the_head(tmp_path: Path, redrive: bool) 
 
 @pytest.mark.timeout(300)
 def test_realtime_event_driven_actuation_keeps_the_formation_error(tmp_path: Path) -> None:
-    """Realtime paper_tuned (16 s at 2x wall speed), once with event-driven actuation (cmd_vel on a change plus
-    the heartbeat) and once time-driven (heartbeat 0: every sample): both near the batch engine's formation error
-    within the realtime noise (held commands under load); the event-driven robots send about
-    what the batch engine predicts, a fraction of the samples."""
+    """Realtime paper_tuned (16 s at 2x wall speed), with event-driven actuation (cmd_vel on a change plus the
+    heartbeat), time-driven (heartbeat 0: every sample) and event-driven with a 2 cm/s deadband (docs/design.md
+    §21.1): each near the batch engine's formation error (of the same scenario) within the realtime noise (held
+    commands under load); the event-driven robots send about what the batch engine predicts, a fraction of the
+    samples, and the deadband's robots about half of that again."""
     src = load_scenario(CONFIG / "paper_tuned.yaml", {"duration": 16.0})
-    scenario_file = tmp_path / "short.yaml"
-    scenario_file.write_text(yaml.safe_dump(src.raw, sort_keys=False))
-    sc = load_scenario(scenario_file)
-    batch = run_batch(sc).summary
-    runs = {}
-    for heartbeat_s in (DEFAULT_HEARTBEAT_S, 0.0):
-        run_dir = tmp_path / f"hb{heartbeat_s:g}"
+    runs, batches = {}, {}
+    for label, heartbeat_s, deadband in (("event-driven", DEFAULT_HEARTBEAT_S, 0.0), ("time-driven", 0.0, 0.0),
+                                         ("deadband", DEFAULT_HEARTBEAT_S, 0.02)):
+        scenario_file = tmp_path / f"{label}.yaml"
+        scenario_file.write_text(yaml.safe_dump({**src.raw, "actuation": {"deadband": deadband}}, sort_keys=False))
+        sc = load_scenario(scenario_file)
+        batches[label] = run_batch(sc).summary
+        run_dir = tmp_path / label
         # 2x, max_lag_s: a loaded machine lags a faster wall clock (time-driven robots are then held more often);
         # skipping samples (and perhaps the last one) is not what this test is about
         run_lockstep(sc, scenario_file, run_dir, mode="realtime", realtime_factor=2.0,
                      robot_params={"cmd_heartbeat_s": heartbeat_s},
                      sim_params={"cmd_heartbeat_s": heartbeat_s, "max_lag_s": 1000.0})
-        runs[heartbeat_s] = json.loads((run_dir / "summary.json").read_text())
-    event_driven, time_driven = runs[DEFAULT_HEARTBEAT_S], runs[0.0]
+        runs[label] = json.loads((run_dir / "summary.json").read_text())
     # realtime noise: a robot late for its sample is held (more so on a loaded machine); the RMS over the run is
     # dominated by the transient (~1.7 m on the long edges), so its tolerance is relative. The time-driven run is
     # the message-count reference: each of its late commands is a held sample, so under load its RMS moves more
-    # (seen: 11 % off the batch engine's at load 2); the claim is the event-driven run's, held to 5 %.
-    for label, ros, rel in (("event-driven", event_driven, 0.05), ("time-driven", time_driven, 0.15)):
+    # (seen: 11 % off the batch engine's at load 2); the claim is the event-driven runs', held to 5 %.
+    for label, rel in (("event-driven", 0.05), ("time-driven", 0.15), ("deadband", 0.05)):
+        ros, batch = runs[label], batches[label]
         assert ros["extra"]["events_complete"] is True and ros["samples"] == sc.samples
         # every robot ran from sample 0: the sim's clock waits until every robot has the start (a robot that got it
         # 0.15 s after the sim missed its first 15 samples and moved the RMS by 11 %)
@@ -338,9 +340,16 @@ def test_realtime_event_driven_actuation_keeps_the_formation_error(tmp_path: Pat
         for e, b in zip(ros["edges"], batch.edges, strict=True):
             assert abs(e["rms_error_m"] - b.rms_error_m) < rel * b.rms_error_m + 0.02, (label, e, b, ros["extra"])
             assert abs(e["final_error_m"] - b.final_error_m) < 0.03, (label, e, b, ros["extra"])
-    for r, b, t in zip(event_driven["robots"], batch.robots, time_driven["robots"], strict=True):
-        assert b.command_messages is not None and r["command_messages"] <= 1.2 * b.command_messages + 5, (r, b)
+        if label != "time-driven":
+            for r, b in zip(ros["robots"], batch.robots, strict=True):
+                assert b.command_messages is not None and r["command_messages"] <= 1.2 * b.command_messages + 5, \
+                    (label, r, b)
+    for r, t in zip(runs["event-driven"]["robots"], runs["time-driven"]["robots"], strict=True):
         assert 5 * r["command_messages"] < t["command_messages"], (r, t)  # time-driven: one per sample it ran
+    # the deadband holds the APF's small changes back: robots 2 and 3 send about half (batch engine: 62 / 55
+    # against 123 / 123 in these 16 s); robot 1, driven by its events, about the same
+    plain, banded = runs["event-driven"]["robots"], runs["deadband"]["robots"]
+    assert sum(r["command_messages"] for r in banded) < 0.8 * sum(r["command_messages"] for r in plain), (plain, banded)
 
 
 @pytest.mark.timeout(300)

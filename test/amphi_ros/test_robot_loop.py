@@ -35,10 +35,18 @@ RESHAPE_EARLY = {"formation.schedule": [{"time": 2.0, "states": [["pi/2", 1], ["
 
 @pytest.mark.parametrize(("name", "sets"), [("paper_fig8.yaml", {}), ("stereo_triangle.yaml", {}),
                                            ("crossing.yaml", {"safety.filter": "cbf"}),
-                                           ("reshape.yaml", RESHAPE_EARLY)])
+                                           ("reshape.yaml", RESHAPE_EARLY),
+                                           # the deadband (docs/design.md §21.1) changes what the robots drive
+                                           ("paper_tuned.yaml", {"actuation.deadband": 0.02}),
+                                           ("crossing.yaml", {"safety.filter": "cbf", "actuation.deadband": 0.02})])
 def test_loops_fed_the_sims_measurements_give_the_batch_commands(name: str, sets: dict[str, object]) -> None:
     sc = load_scenario(CONFIG / name, {"duration": 5.0, "allow_gamma_above_bound": True, **sets})
     batch = run_batch(sc)
+    if sc.command_deadband:  # it holds commands back: the robots' loops must hold the same ones
+        plain = run_batch(load_scenario(CONFIG / name, {"duration": 5.0, "allow_gamma_above_bound": True, **sets,
+                                                        "actuation.deadband": 0.0}))
+        assert batch.command_changes is not None and plain.command_changes is not None
+        assert batch.command_changes.sum() < plain.command_changes.sum()
     sensing = make_sensing(sc)
     loops = [loop_of(sc, sc.ids[i]) for i in sc.controlled]
     yaw = sc.yaws()[sc.controlled]

@@ -126,3 +126,29 @@ def test_streamed_metrics_equal_the_kept_trajectory(name: str) -> None:
     assert kept.summary.to_json() == streamed.summary.to_json()
     with pytest.raises(ValueError, match="kept no trajectory"):
         streamed.trajectory()
+
+
+@pytest.mark.parametrize("remote", [False, True])
+def test_a_deadband_holds_the_field_term_but_never_an_event(remote: bool) -> None:
+    """docs/design.md §21.1: with a deadband wider than any command change, a robot's command changes exactly at the
+    samples where its formation term does (an event of an edge it heads: its own, or, sensed by another robot, the
+    sample after); the APF's changes in between are held."""
+    sets: dict[str, object] = {"duration": 10.0, "actuation.deadband": 10.0}
+    if remote:
+        sets["edges[1].sensed_by"] = 1  # 3 <- 2 sensed by robot 1: robot 3 applies its events a sample late
+    sc = load_scenario(CONFIG / "paper_tuned.yaml", sets)
+    held = run_batch(sc)
+    assert held.commands is not None
+    es = sc.edge_set
+    for b, i in enumerate(sc.controlled):
+        mine = es.heads == i
+        delay = (es.sensors != es.heads).astype(int)  # an event sensed elsewhere applies at the next sample
+        updates = np.zeros(sc.samples + 1, dtype=bool)
+        updates[0] = True  # the first command
+        for edge in np.flatnonzero(mine):
+            updates[np.flatnonzero(held.events[:, edge]) + delay[edge]] = True
+        changed = np.r_[True, np.any(held.commands[1:, b] != held.commands[:-1, b], axis=1)]
+        assert changed.tolist() == updates[:sc.samples].tolist(), sc.ids[i]
+    plain = run_batch(load_scenario(CONFIG / "paper_tuned.yaml", {**sets, "actuation.deadband": 0.0}))
+    assert plain.command_changes is not None and held.command_changes is not None
+    assert plain.command_changes.sum() > held.command_changes.sum()  # the APF did change the commands in between

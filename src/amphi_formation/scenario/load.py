@@ -22,7 +22,7 @@ from amphi_formation.triggers import TriggerContext
 
 TOP_KEYS = {"name", "description", "duration", "dt", "seed", "order", "omega", "u_max",
             "allow_gamma_above_bound", "trigger", "apf", "sensing", "robot_types", "robots", "edges",
-            "formation", "feedforward", "plant", "heading", "lost_edges", "obstacles", "safety"}
+            "formation", "feedforward", "plant", "heading", "lost_edges", "obstacles", "safety", "actuation"}
 
 
 def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
@@ -132,6 +132,7 @@ def from_dict(raw: dict[str, Any], source: str = "") -> Scenario:
                   source=source, feedforward_mode=ff_mode, feedforward_tau=ff_tau, warnings=tuple(warnings),
                   heading=heading, lost_after=lost_after, obstacles=obstacles, safety=safety,
                   restart_threshold=sections.parse_restart_threshold(raw),
+                  command_deadband=sections.parse_actuation(raw),
                   **header)
     check_bounds(sc)  # first: the semantic checks compute distances, which overflow for coordinates of 1e300
     check_semantics(sc)

@@ -115,6 +115,7 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = ()  # static obstacles (docs/design.md §19)
     safety: SafetyParams = field(default_factory=SafetyParams)  # the safety filter (docs/design.md §18): none
     restart_threshold: bool = True  # a reshape restarts the threshold's time origin (docs/design.md §4.4)
+    command_deadband: float = 0.0  # m/s: send-on-delta of the commands (docs/design.md §21.1); 0: off
 
     # ---- sizes and indices ----------------------------------------------------------------------
     @property

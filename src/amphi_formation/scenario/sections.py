@@ -312,3 +312,14 @@ def parse_lost_edges(raw: Mapping[str, Any], dt: float) -> float | None:
     known_keys(d, {"after"}, "lost_edges")
     after = d.get("after")
     return None if after is None else number(after, "lost_edges.after", minimum=dt)
+
+
+MAX_DEADBAND = 10.0  # m/s: far above a small robot's top speed; a larger band would hold every command
+
+
+def parse_actuation(raw: Mapping[str, Any]) -> float:
+    """``actuation: {deadband: m/s}`` (default 0: every change of the command goes out): a robot keeps its command
+    until the computed one is more than the deadband away from it (docs/design.md §21.1)."""
+    d = mapping(raw.get("actuation", {}), "actuation")
+    known_keys(d, {"deadband"}, "actuation")
+    return number(d.get("deadband", 0.0), "actuation.deadband", minimum=0.0, maximum=MAX_DEADBAND)
