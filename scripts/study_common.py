@@ -41,6 +41,7 @@ def run_metrics(res: RunResult) -> dict[str, Any]:
     robots: list[dict[str, Any]] = []
     per_window = max(1, round(WINDOW_S / dt))
     assert res.commands is not None
+    summary_of = {r.robot: r for r in res.summary.robots}
     for b, i in enumerate(sc.controlled):
         mine = es.heads == i
         updated = res.events[:, mine].any(axis=1)
@@ -60,6 +61,8 @@ def run_metrics(res: RunResult) -> dict[str, Any]:
             "min_distance_m": float(dist.min()),
             "energy_m2_s": float(np.sum(u * u) * dt),
             "command_changes": int(np.count_nonzero((u != prev).any(axis=1))),
+            "updates": summary_of[sc.ids[i]].updates,  # U_i
+            "command_messages": None if res.command_messages is None else int(res.command_messages[b]),
             "window_drive": windows.tolist(),
         })
     s = res.summary
@@ -70,6 +73,8 @@ def run_metrics(res: RunResult) -> dict[str, Any]:
         "min_gap_s": [e.min_inter_event_s for e in s.edges],
         "final_rms_m": float(np.sqrt(np.mean(err[-1] ** 2))),
         "max_final_m": float(err[-1].max()),
+        "final_m": err[-1].tolist(),  # per edge
+        "rms_m": [float(e.rms_error_m) for e in s.edges],  # per edge, over the run
         "tail_rms_m": float(np.sqrt(np.mean(err[tail] ** 2))),
         "min_distance_m": float(s.min_distance_m),
         "missing": [int(v) for v in (res.missing if res.missing is not None else [])],
