@@ -132,11 +132,12 @@ def row_simulate(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def realtime_run(dt: float, heartbeat_s: float, duration: float, warmup: float,
-                 on_ready: Callable[[dict[str, int]], None] | None = None) -> dict[str, Any]:
+                 on_ready: Callable[[dict[str, int]], None] | None = None, deadband: float = 0.0) -> dict[str, Any]:
     """A realtime paper_tuned run at 1x; robot 1's CPU over the run after ``warmup`` s, and the summary.
-    ``on_ready(pids)``: called with the run's child PIDs once every node is ready (e.g. to pin them)."""
+    ``on_ready(pids)``: called with the run's child PIDs once every node is ready (e.g. to pin them); ``deadband``
+    (m/s): the scenario's ``actuation.deadband``."""
     extra = ["--mode", "realtime", "--set", f"dt={dt!r}", "--duration", str(duration), "--ready-timeout", "180",
-             "--cmd-heartbeat", str(heartbeat_s)]
+             "--cmd-heartbeat", str(heartbeat_s), "--set", f"actuation.deadband={deadband!r}"]
     with amphi_run(CONFIG / "paper_tuned.yaml", *extra,
                    workdir=Path(tempfile.mkdtemp(prefix="amphi_targets_"))) as run:
         wait_ready(run, 240)
@@ -170,20 +171,38 @@ def realtime_run(dt: float, heartbeat_s: float, duration: float, warmup: float,
                                                                                  for e in summary["edges"])}
 
 
+def study_deadband() -> float:
+    """The deadband that scripts/study_deadband.py selected (docs/study/deadband.json), m/s."""
+    return float(json.loads((REPO / "docs" / "study" / "deadband.json").read_text())["chosen"])
+
+
 def row_commands(args: argparse.Namespace) -> dict[str, Any]:
     load0 = load1()
+    deadband = study_deadband()
     on = realtime_run(0.01, 0.5, args.duration, 8.0)
     off = realtime_run(0.01, 0.0, args.duration, 8.0)
-    heartbeats = round(on["samples"] * 0.01 / 0.5)
-    bound = [u + heartbeats for u in on["updates"]]
+    band = realtime_run(0.01, 0.5, args.duration, 8.0, deadband=deadband)
+
+    def bound(run: dict[str, Any]) -> list[int]:
+        heartbeats = round(run["samples"] * 0.01 / 0.5)
+        return [u + heartbeats for u in run["updates"]]
+
+    def within(run: dict[str, Any]) -> bool:
+        return all(m <= b for m, b in zip(run["messages"], bound(run), strict=True))
+
     return {"figure": "command messages per robot, paper_tuned realtime (robots 1/2/3)",
-            "today": f"N = {off['samples']}", "measured": "/".join(map(str, on["messages"])),
+            "today": f"N = {off['samples']}",
+            "measured": f"{'/'.join(map(str, on['messages']))}; with the studied deadband {1000 * deadband:g} mm/s "
+                        f"{'/'.join(map(str, band['messages']))}",
             "reference": f"time-driven {'/'.join(map(str, off['messages']))}; U_i + heartbeat "
-                         f"{'/'.join(map(str, bound))}; changes {'/'.join(map(str, on['changes']))}",
-            "target": "<= U_i + heartbeat", "met": all(m <= b for m, b in zip(on["messages"], bound, strict=True)),
+                         f"{'/'.join(map(str, bound(on)))} (deadband run {'/'.join(map(str, bound(band)))}); changes "
+                         f"{'/'.join(map(str, on['changes']))}; max final error {1000 * on['final_error_m']:.2f} mm "
+                         f"(deadband run {1000 * band['final_error_m']:.2f} mm)",
+            "target": "<= U_i + heartbeat", "met": within(on), "met_with_deadband": within(band),
             "load": f"{load0:.1f}/{load1():.1f}",
             "command": f"amphi run config/paper_tuned.yaml --mode realtime --duration {args.duration:g} "
-                       "--cmd-heartbeat 0.5 (and 0)", "event_driven": on, "time_driven": off}
+                       f"--cmd-heartbeat 0.5 (and 0; and 0.5 with --set actuation.deadband={deadband:g})",
+            "event_driven": on, "time_driven": off, "deadband": band}
 
 
 def row_robot_cpu(args: argparse.Namespace) -> dict[str, Any]:
