@@ -3,9 +3,12 @@
 (``actuation.deadband``, docs/design.md §21.1) must be for every robot to send at most U_i + heartbeats command
 messages, and what it costs in formation error, events and spacing.
 
+The hold is the controller's (``amphi_formation.actuation.CommandHold``): an event's or the safety filter's change and
+a change along the APF's repulsion always go out at once, everything else waits for the deadband.
+
 The family: config/paper_tuned.yaml with the controlled robots' start positions moved by up to ±5 cm in x and y, drawn
 from the seed (ideal sensing: the seed changes nothing else). The deadband is *selected* on seeds 0-19 and *reported*
-on seeds 1000-1099, each run paired with the same seed's run without a deadband; the nominal paper_tuned (no jitter)
+on seeds 2000-2099, each run paired with the same seed's run without a deadband; the nominal paper_tuned (no jitter)
 is reported too. The rule, fixed before the first run:
 
 1. admissible: on every selection seed, against the same seed without a deadband, no edge's final error moves by more
@@ -35,7 +38,9 @@ from amphi_formation.scenario import load_scenario
 
 SCENARIO = CONFIG / "paper_tuned.yaml"
 SELECTION_SEEDS = list(range(20))
-REPORT_SEEDS = list(range(1000, 1100))
+# fresh report seeds for the hold with its repulsion guard: seeds 1000-1099 reported the first version (no guard;
+# selected 10 mm/s, 80 % of robots within the bound there; docs/study/deadband.md, "History")
+REPORT_SEEDS = list(range(2000, 2100))
 DEADBANDS = [0.0, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05]  # m/s; 0: the reference every pair is compared with
 JITTER_M = 0.05  # ± in x and y: the start positions stay more than 2r apart
 FINAL_TOL_M, RMS_TOL, DISTANCE_TOL_M = 1e-3, 0.01, 1e-3  # the admissibility rule (docstring, 1.)
@@ -117,6 +122,13 @@ RULE = (f"(1) admissible: on every selection seed, against the same seed without
         f"closest approach is not down by more than {1000 * DISTANCE_TOL_M:g} mm; (2) selected: the smallest "
         "admissible deadband with which every robot of every selection seed sends at most U_i + heartbeats command "
         "messages; if none does, the admissible one that meets it most often.")
+HISTORY = ("## History\n\nThe first version of the hold (commit e0fd382) had no repulsion guard: a change along "
+           "the APF's push could be held too. Under the same rule it was admissible up to 10 mm/s (20 mm/s lost "
+           "1.02 mm of closest approach on a selection seed), selected 10 mm/s, and on report seeds 1000-1099 kept "
+           "80 % [75, 84] of the robots within U_i + heartbeats (33 % without a deadband), at most 0.38 mm of final "
+           "error and 0.52 mm of closest approach lost; on the nominal paper_tuned 164/129/118 messages against "
+           "193/135/114. The guard was added for the closest approach the selection seeds showed; its report seeds "
+           "are fresh.")
 HEADER = ["| deadband | messages r1/r2/r3 (mean) | U_i + heartbeats (mean) | robots within the bound [95 % CI] | "
           "max Δ final error [mm] | max Δ RMS [%] | max closest approach lost [mm] | Δ events (mean [95 % CI]) |",
           "|---|---|---|---|---|---|---|---|"]
@@ -156,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
               row(f"0 (seeds {rep[0]}-{rep[-1]})", pairs_of(results, list(rep), 0.0, beats)),
               row(f"{1000 * chosen:g} mm/s (seeds {rep[0]}-{rep[-1]})", report),
               row("0 (nominal paper_tuned)", pairs_of(results, [None], 0.0, beats)),
-              row(f"{1000 * chosen:g} mm/s (nominal paper_tuned)", nominal), ""]
+              row(f"{1000 * chosen:g} mm/s (nominal paper_tuned)", nominal), "", HISTORY, ""]
     out = REPO / "docs" / "study"
     if not args.quick:
         (out / "deadband.md").write_text("\n".join(lines))

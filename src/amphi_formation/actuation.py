@@ -11,7 +11,8 @@ it what each robot would send (every robot at once).
 
 Optional, off by default: a *deadband* (``actuation.deadband``, m/s; ``CommandHold``). The controller then keeps
 its last command until the new one moved more than the deadband away from it (send-on-delta), so the APF's small
-sample-to-sample changes near d0 no longer re-drive the thrusters. Unlike the gate this changes what the robot
+sample-to-sample changes near d0 no longer re-drive the thrusters; a change at an event, by the safety filter or
+along the APF's repulsion goes out at once. Unlike the gate this changes what the robot
 drives, so it runs inside the controller, where the batch engine, the simulator's lockstep robots and a realtime
 robot all take it from.
 """
@@ -44,8 +45,8 @@ def heartbeat_samples(heartbeat_s: float, dt: float) -> int:
 
 class CommandHold:
     """Send-on-delta for B robots' world-frame commands: a robot keeps its held command until the new one is more
-    than ``deadband`` m/s (Euclidean) away from it, or ``force`` says so (the safety filter changed it: a filtered
-    command is never replaced by an older one). The first command is always taken. ``deadband`` 0: every command
+    than ``deadband`` m/s (Euclidean) away from it, ``force`` says so (an event, the safety filter) or the change
+    points along ``away`` (the APF's repulsion). The first command is always taken. ``deadband`` 0: every command
     passes as it is (the same array, no copy)."""
 
     def __init__(self, robots: int, deadband: float) -> None:
@@ -56,9 +57,12 @@ class CommandHold:
         self._held = np.full((robots, 3), np.nan)  # (B, 3) the commands in force; NaN: none yet (always moved)
         self._held.flags.writeable = False
 
-    def apply(self, u: NDArray[np.float64], force: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
+    def apply(self, u: NDArray[np.float64], force: NDArray[np.bool_] | None = None,
+              away: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """The commands (B, 3) m/s in force after the computed ``u`` (B, 3): the same array object as the last call's
-        while no robot's command moved (callers rely on that to skip unchanged work), else a new read-only one."""
+        while no robot's command moved (callers rely on that to skip unchanged work), else a new read-only one.
+        ``away`` (B, 3): a direction per robot along which a change is never held (the APF's repulsion: a robot
+        must not push towards a neighbour harder than its computed command does)."""
         if not self._band2:
             return u
         held = self._held
@@ -67,6 +71,8 @@ class CommandHold:
         moved = ~(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= self._band2)  # NaN: the first
         if force is not None:
             moved |= force
+        if away is not None:
+            moved |= d[:, 0] * away[:, 0] + d[:, 1] * away[:, 1] + d[:, 2] * away[:, 2] > 0.0
         if not np.count_nonzero(moved):
             return held
         out = held.copy()

@@ -367,15 +367,16 @@ class FleetController:
 
     def _hold(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         """The commands in force after the computed ``u``: the deadband's hold, except for a robot whose formation term
-        changed (an event: holding it would leave the robot drifting on a stale term, which fires more events) or
-        whose command the safety filter changed."""
+        changed (an event: holding it would leave the robot drifting on a stale term, which fires more events), whose
+        command the safety filter changed, or whose command moved along its APF repulsion (it must not close on a
+        neighbour faster than its computed command would)."""
         if not self.deadband:
             return u
         force = self._filtered.copy() if self.safety is not None else np.zeros(len(self._slot), dtype=bool)
         if self._event_slots:
             force[self._event_slots] = True
             self._event_slots.clear()
-        return self.hold.apply(u, force)
+        return self.hold.apply(u, force, self._last_apf)  # None: nobody within d0
 
     def _apply_pending(self) -> None:
         """Δê_l of the headed edges takes the events received from other sensors (in arrival order)."""

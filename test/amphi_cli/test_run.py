@@ -124,7 +124,7 @@ SHORTER_S = {"pool.yaml": 22.0, "paper_tuned.yaml": 20.0, "fleet_v12.yaml": 20.0
 @pytest.mark.parametrize("scenario, extra", [(name, []) for name in (
     "paper_fig8.yaml", "paper_tuned.yaml", "stereo_triangle.yaml", "moving_target.yaml", "reshape.yaml",
     "crossing.yaml", "fleet_v12.yaml", "drag_triangle.yaml", "pool.yaml")] + [
-    ("paper_tuned.yaml", ["actuation.deadband=0.02"])], ids=lambda v: v if isinstance(v, str) else "-".join(v))
+    ("paper_tuned.yaml", ["actuation.deadband=0.05"])], ids=lambda v: v if isinstance(v, str) else "-".join(v))
 def test_lockstep_run_equals_batch_engine(tmp_path: Path, scenario: str, extra: list[str]) -> None:
     out_json = tmp_path / "summary.json"
     run_dir = tmp_path / "run"

@@ -109,3 +109,14 @@ def test_hold_decides_one_robot_as_it_decides_it_among_many() -> None:
         together = fleet.apply(u)
         for b, hold in enumerate(alone):
             assert hold.apply(u[b:b + 1]).tobytes() == together[b:b + 1].tobytes()
+
+
+def test_hold_never_holds_a_change_along_the_repulsion() -> None:
+    """A change with a component along ``away`` (the APF's push from a neighbour) goes out however small: a held
+    command must not push towards a neighbour harder than the computed one."""
+    hold = CommandHold(2, 0.05)
+    first = hold.apply(np.zeros((2, 3)))
+    away = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    small = np.array([[0.001, 0.0, 0.0], [-0.001, 0.0, 0.0]])  # robot 0 pushes away more, robot 1 less
+    assert hold.apply(small, away=away).tolist() == [[0.001, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    assert hold.apply(small, away=np.zeros((2, 3))) is not first  # orthogonal or no field: the deadband decides

@@ -308,14 +308,14 @@ def test_realtime_remote_event_redrives_the_head(tmp_path: Path, redrive: bool) 
 @pytest.mark.timeout(300)
 def test_realtime_event_driven_actuation_keeps_the_formation_error(tmp_path: Path) -> None:
     """Realtime paper_tuned (16 s at 2x wall speed), with event-driven actuation (cmd_vel on a change plus the
-    heartbeat), time-driven (heartbeat 0: every sample) and event-driven with a 2 cm/s deadband (docs/design.md
-    §21.1): each near the batch engine's formation error (of the same scenario) within the realtime noise (held
-    commands under load); the event-driven robots send about what the batch engine predicts, a fraction of the
-    samples, and the deadband's robots about half of that again."""
+    heartbeat), time-driven (heartbeat 0: every sample) and event-driven with the studied 5 cm/s deadband
+    (docs/design.md §21.1): each near the batch engine's formation error (of the same scenario) within the
+    realtime noise (held commands under load); the event-driven robots send about what the batch engine predicts,
+    a fraction of the samples, and the deadband's robots about half of that again."""
     src = load_scenario(CONFIG / "paper_tuned.yaml", {"duration": 16.0})
     runs, batches = {}, {}
     for label, heartbeat_s, deadband in (("event-driven", DEFAULT_HEARTBEAT_S, 0.0), ("time-driven", 0.0, 0.0),
-                                         ("deadband", DEFAULT_HEARTBEAT_S, 0.02)):
+                                         ("deadband", DEFAULT_HEARTBEAT_S, 0.05)):
         scenario_file = tmp_path / f"{label}.yaml"
         scenario_file.write_text(yaml.safe_dump({**src.raw, "actuation": {"deadband": deadband}}, sort_keys=False))
         sc = load_scenario(scenario_file)
@@ -346,7 +346,7 @@ def test_realtime_event_driven_actuation_keeps_the_formation_error(tmp_path: Pat
                     (label, r, b)
     for r, t in zip(runs["event-driven"]["robots"], runs["time-driven"]["robots"], strict=True):
         assert 5 * r["command_messages"] < t["command_messages"], (r, t)  # time-driven: one per sample it ran
-    # the deadband holds the APF's small changes back: robots 2 and 3 send about half (batch engine: 62 / 55
+    # the deadband holds the APF's small changes back: robots 2 and 3 send about half (batch engine: 64 / 56
     # against 123 / 123 in these 16 s); robot 1, driven by its events, about the same
     plain, banded = runs["event-driven"]["robots"], runs["deadband"]["robots"]
     assert sum(r["command_messages"] for r in banded) < 0.8 * sum(r["command_messages"] for r in plain), (plain, banded)

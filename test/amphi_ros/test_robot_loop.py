@@ -37,8 +37,8 @@ RESHAPE_EARLY = {"formation.schedule": [{"time": 2.0, "states": [["pi/2", 1], ["
                                            ("crossing.yaml", {"safety.filter": "cbf"}),
                                            ("reshape.yaml", RESHAPE_EARLY),
                                            # the deadband (docs/design.md §21.1) changes what the robots drive
-                                           ("paper_tuned.yaml", {"actuation.deadband": 0.02}),
-                                           ("crossing.yaml", {"safety.filter": "cbf", "actuation.deadband": 0.02})])
+                                           ("paper_tuned.yaml", {"actuation.deadband": 0.05}),
+                                           ("crossing.yaml", {"safety.filter": "cbf", "actuation.deadband": 0.05})])
 def test_loops_fed_the_sims_measurements_give_the_batch_commands(name: str, sets: dict[str, object]) -> None:
     sc = load_scenario(CONFIG / name, {"duration": 5.0, "allow_gamma_above_bound": True, **sets})
     batch = run_batch(sc)

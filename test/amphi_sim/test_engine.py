@@ -130,16 +130,21 @@ def test_streamed_metrics_equal_the_kept_trajectory(name: str) -> None:
 
 @pytest.mark.parametrize("remote", [False, True])
 def test_a_deadband_holds_the_field_term_but_never_an_event(remote: bool) -> None:
-    """docs/design.md §21.1: with a deadband wider than any command change, a robot's command changes exactly at the
-    samples where its formation term does (an event of an edge it heads: its own, or, sensed by another robot, the
-    sample after); the APF's changes in between are held."""
+    """docs/design.md §21.1: with a deadband wider than any command change, a robot's command still changes at every
+    sample where its formation term does (an event of an edge it heads: its own, or, sensed by another robot, the
+    sample after); in between it changes only while the APF acts (another robot within d0: a change along the
+    repulsion is never held), and less often than without the deadband."""
     sets: dict[str, object] = {"duration": 10.0, "actuation.deadband": 10.0}
     if remote:
         sets["edges[1].sensed_by"] = 1  # 3 <- 2 sensed by robot 1: robot 3 applies its events a sample late
     sc = load_scenario(CONFIG / "paper_tuned.yaml", sets)
     held = run_batch(sc)
-    assert held.commands is not None
+    assert held.commands is not None and held.positions is not None
     es = sc.edge_set
+    d = np.linalg.norm(held.positions[:, :, None] - held.positions[:, None, :], axis=3)  # (N+1, n, n)
+    np.einsum("kii->ki", d)[:] = np.inf
+    plain = run_batch(load_scenario(CONFIG / "paper_tuned.yaml", {**sets, "actuation.deadband": 0.0}))
+    assert plain.commands is not None
     for b, i in enumerate(sc.controlled):
         mine = es.heads == i
         delay = (es.sensors != es.heads).astype(int)  # an event sensed elsewhere applies at the next sample
@@ -147,8 +152,10 @@ def test_a_deadband_holds_the_field_term_but_never_an_event(remote: bool) -> Non
         updates[0] = True  # the first command
         for edge in np.flatnonzero(mine):
             updates[np.flatnonzero(held.events[:, edge]) + delay[edge]] = True
+        updates = updates[:sc.samples]
         changed = np.r_[True, np.any(held.commands[1:, b] != held.commands[:-1, b], axis=1)]
-        assert changed.tolist() == updates[:sc.samples].tolist(), sc.ids[i]
-    plain = run_batch(load_scenario(CONFIG / "paper_tuned.yaml", {**sets, "actuation.deadband": 0.0}))
-    assert plain.command_changes is not None and held.command_changes is not None
-    assert plain.command_changes.sum() > held.command_changes.sum()  # the APF did change the commands in between
+        near = d[:sc.samples, i].min(axis=1) < sc.apf.d0
+        assert not np.any(updates & ~changed), sc.ids[i]  # an event is never held
+        assert not np.any(changed & ~updates & ~near), sc.ids[i]  # nor anything changed without the APF
+        plain_changed = np.r_[True, np.any(plain.commands[1:, b] != plain.commands[:-1, b], axis=1)]
+        assert changed.sum() < plain_changed.sum(), sc.ids[i]  # the APF did change the commands in between
