@@ -6,7 +6,8 @@ batch engine's per-sample commands, the samples where a command changed, and |Δ
 
 Why: a robot re-drives its thrusters at every change, and near d0 the APF term changes the command at every sample
 by little. The "below" columns count the changes smaller than each size, the ones a send-on-delta rule (re-drive
-only when the command moved more than that) would hold back. This script only measures; no such rule is built.
+only when the command moved more than that) would hold back. That rule is ``actuation.deadband`` (docs/design.md
+§21.1; sized by scripts/study_deadband.py): ``--set actuation.deadband=0.05`` shows what is left with it.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
-from amphi_formation.scenario import load_scenario  # noqa: E402
+from amphi_cli.common import load  # noqa: E402
 from amphi_sim.engine import run_batch  # noqa: E402
 
 
@@ -28,9 +29,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenario", nargs="?", default=str(REPO / "config" / "paper_tuned.yaml"))
     ap.add_argument("--below", default="0.001,0.01", help="comma-separated |Δu| sizes, m/s")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
     args = ap.parse_args(argv)
     sizes = [float(x) for x in args.below.split(",") if x.strip()]
-    sc = load_scenario(args.scenario)
+    sc = load(args.scenario, args.set)
     result = run_batch(sc, trajectory=True)
     assert result.commands is not None
     ids = [sc.ids[i] for i in sc.controlled]

@@ -193,7 +193,8 @@ def row_commands(args: argparse.Namespace) -> dict[str, Any]:
     return {"figure": "command messages per robot, paper_tuned realtime (robots 1/2/3)",
             "today": f"N = {off['samples']}",
             "measured": f"{'/'.join(map(str, on['messages']))}; with the studied deadband {1000 * deadband:g} mm/s "
-                        f"{'/'.join(map(str, band['messages']))}",
+                        f"{'/'.join(map(str, band['messages']))} (within the bound: "
+                        f"{'yes' if within(band) else 'no'})",
             "reference": f"time-driven {'/'.join(map(str, off['messages']))}; U_i + heartbeat "
                          f"{'/'.join(map(str, bound(on)))} (deadband run {'/'.join(map(str, bound(band)))}); changes "
                          f"{'/'.join(map(str, on['changes']))}; max final error {1000 * on['final_error_m']:.2f} mm "
