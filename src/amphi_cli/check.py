@@ -85,6 +85,9 @@ def describe(sc: Scenario) -> str:
             lines.append(f"robot type {rtype}: {len(rigs)} stereo rig(s): {fovs}")
     if sc.sensing.spec.images:
         lines.append(_images_line(sc))
+    if sc.command_deadband:
+        lines.append(f"actuation: commands held within a {1000 * sc.command_deadband:g} mm/s deadband, except at "
+                     "events, safety-filter changes and along the APF's repulsion (docs/design.md §21.1)")
     return "\n".join(lines)
 
 

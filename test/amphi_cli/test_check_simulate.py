@@ -26,6 +26,13 @@ def test_check_paper_tuned_has_no_warning(capsys: pytest.CaptureFixture[str]) ->
     assert "warning" not in capsys.readouterr().err
 
 
+def test_check_says_when_commands_are_held_in_a_deadband(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["check", str(CONFIG / "paper_tuned.yaml")]) == 0
+    assert "deadband" not in capsys.readouterr().out  # off: nothing to say
+    assert main(["check", str(CONFIG / "paper_tuned.yaml"), "--set", "actuation.deadband=0.05"]) == 0
+    assert "actuation: commands held within a 50 mm/s deadband" in capsys.readouterr().out
+
+
 def test_gamma_between_the_old_half_bound_and_the_bound_is_accepted(capsys: pytest.CaptureFixture[str]) -> None:
     # γ = 0.3 lies between ω·λ₂/2 = 0.172 (the old, wrong bound) and ω·λ₂ = 0.344: accepted without opt-in
     assert main(["check", str(CONFIG / "paper_tuned.yaml"), "--set", "trigger.gamma=0.3"]) == 0
