@@ -103,6 +103,9 @@ class RunSummary:
 
 
 CHUNK_ELEMENTS = 1 << 15  # (samples × edges) per vectorized block: keeps the temporaries in cache
+# (samples × edges) of the event log the event metrics take at once: a 10,000-robot run's log is (6000, 9999), and its
+# whole index arrays (np.nonzero) and (N, B) update matrix were 240 MB of the run's peak
+EVENT_BLOCK_ELEMENTS = 1 << 22
 
 
 def edge_error_norms(positions: NDArray[np.float64], heads: Sequence[int], tails: Sequence[int],
@@ -197,7 +200,7 @@ def summarize(name: str, ids: Sequence[int], heads: Sequence[int], tails: Sequen
         back_to_back=int(back_to_back[l]), final_error_m=float(states.final_error[l]),
         rms_error_m=float(states.rms_error[l]), rms_tail_error_m=float(states.rms_tail_error[l])) for l in range(m)]
     robots: list[RobotMetrics] = []
-    updates = np.count_nonzero(update_moments(events, heads, controlled), axis=0)
+    updates = _update_counts(events, heads, controlled)
     sent = np.bincount(np.asarray(sensors, dtype=np.int64), weights=count, minlength=max(controlled, default=0) + 1)
     for b, i in enumerate(controlled):
         robots.append(RobotMetrics(robot=int(ids[i]), updates=int(updates[b]), periodic_updates=N,
@@ -215,17 +218,32 @@ def summarize(name: str, ids: Sequence[int], heads: Sequence[int], tails: Sequen
                       (int(ids[a]), int(ids[b])), radius, obstacle_clearance=clearance)
 
 
+def _update_counts(events: NDArray[np.bool_], heads: Sequence[int], controlled: Sequence[int]) -> NDArray[np.int64]:
+    """U_i (len(controlled),): ``update_moments`` counted per robot, a block of samples at a time."""
+    step = max(1, EVENT_BLOCK_ELEMENTS // max(events.shape[1], 1))
+    total = np.zeros(len(controlled), dtype=np.int64)
+    for a in range(0, events.shape[0], step):
+        total += np.count_nonzero(update_moments(events[a:a + step], heads, controlled), axis=0)
+    return total
+
+
 def _event_gaps(events: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """Per edge (m,): events, the smallest gap between consecutive ones in samples (meaningful with two or more),
-    and the gaps of exactly one sample (back to back)."""
+    and the gaps of exactly one sample (back to back); a block of edges at a time (each edge's gaps are its own)."""
     m = events.shape[1]
-    ls, ks = np.nonzero(events.T)  # by edge, then sample
-    count = np.bincount(ls, minlength=m)
-    same = ls[1:] == ls[:-1]
-    gaps, gap_edge = (ks[1:] - ks[:-1])[same], ls[1:][same]
+    count, back_to_back = np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64)
     min_gap = np.full(m, np.iinfo(np.int64).max, dtype=np.int64)
-    np.minimum.at(min_gap, gap_edge, gaps)
-    return count, min_gap, np.bincount(gap_edge[gaps == 1], minlength=m)
+    step = max(1, EVENT_BLOCK_ELEMENTS // max(events.shape[0], 1))
+    for a in range(0, m, step):
+        block = events[:, a:a + step]
+        width = block.shape[1]
+        ls, ks = np.nonzero(block.T)  # by edge, then sample
+        count[a:a + width] = np.bincount(ls, minlength=width)
+        same = ls[1:] == ls[:-1]
+        gaps, gap_edge = (ks[1:] - ks[:-1])[same], ls[1:][same]
+        np.minimum.at(min_gap[a:a + width], gap_edge, gaps)
+        back_to_back[a:a + width] = np.bincount(gap_edge[gaps == 1], minlength=width)
+    return count, min_gap, back_to_back
 
 
 def format_table(s: RunSummary) -> str:

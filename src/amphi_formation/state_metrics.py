@@ -23,6 +23,7 @@ if TYPE_CHECKING:
 BLOCK = 256  # states per block: the unit of every sum (and of the buffer a streamed run keeps)
 MIN_DISTANCE_TREE_ABOVE = 64  # robots: above this, the minimum distance searches candidate pairs with a k-d tree
 PAIR_BLOCK_ELEMENTS = 1 << 18  # (samples × candidate pairs) evaluated at once by the k-d tree search
+DISPLACEMENT_BLOCK_ELEMENTS = 1 << 16  # (samples × robots) of a sub-block's displacement taken at once
 
 
 @dataclass(frozen=True)
@@ -86,11 +87,11 @@ class StateStream:
         from amphi_formation.metrics import edge_error_norms
 
         err = edge_error_norms(seg, self._heads, self._tails, self.changes, first=first)  # (L, m)
-        sq = err * err
+        self._final = err[-1].copy()  # the last block worked through holds the last state
+        sq = np.multiply(err, err, out=err)  # in place: (L, m) is 20 MB a block at 10,000 robots
         self._sumsq += sq.sum(axis=0)
         if first + len(seg) > self._tail_from:
             self._tail_sumsq += sq[max(0, self._tail_from - first):].sum(axis=0)
-        self._final = err[-1].copy()  # the last block worked through holds the last state
         if self._closest is None:
             self._closest = ClosestPair(seg.shape[1])
         self._closest.add(seg, first)
@@ -134,7 +135,7 @@ class ClosestPair:
         k0, length = 0, self._length
         while k0 < len(seg):
             part = seg[k0:k0 + length]
-            disp = float(norm3(part - part[0]).max())
+            disp = _max_displacement(part)
             if length > 1 and disp > max(0.25 * self._bound, 0.05):  # keeps the candidate radius near the bound
                 length //= 2
                 continue
@@ -155,3 +156,11 @@ class ClosestPair:
             k0 += len(part)
             length = min(2 * length, 1024)
         self._length = length
+
+
+def _max_displacement(part: NDArray[np.float64]) -> float:
+    """max over states k and robots of ‖p_k - p_0‖ (m) of ``part`` (L, n, 3), a few states at a time: the whole
+    difference of a block is 61 MB at 10,000 robots (with norm3's temporaries it was 156 MB of the run's peak); the
+    maximum of the same elementwise norms is the same number."""
+    step = max(1, DISPLACEMENT_BLOCK_ELEMENTS // max(part.shape[1], 1))
+    return max(float(norm3(part[a:a + step] - part[0]).max()) for a in range(0, len(part), step))

@@ -56,3 +56,29 @@ def test_update_rate_is_per_second_and_the_reduction_per_sample() -> None:
         reductions.append(s.robots[0].reduction)
     assert rates[0] == pytest.approx(2.0) and rates[1] == pytest.approx(2.0)
     assert reductions == [pytest.approx(0.8), pytest.approx(0.9)]
+
+
+@pytest.mark.parametrize("block", [1, 7, 1 << 22])
+def test_event_metrics_by_blocks_are_the_whole_logs(monkeypatch: pytest.MonkeyPatch, block: int) -> None:
+    """The event metrics go through the log a block at a time (a 10,000-robot log's index arrays were 240 MB):
+    every block size gives the counts, gaps and U_i taken from the whole log at once, here by plain loops."""
+    import amphi_formation.metrics as metrics
+
+    monkeypatch.setattr(metrics, "EVENT_BLOCK_ELEMENTS", block)
+    rng = np.random.default_rng(5)
+    N, n = 40, 6
+    heads, tails = [0, 1, 2, 3, 4, 0, 2], [1, 2, 3, 4, 5, 5, 0]
+    events = rng.random((N, len(heads))) < 0.3
+    events[:, 4] = False  # an edge without events
+    positions = np.zeros((N + 1, n, 3))
+    positions[:, :, 0] = np.arange(n)
+    s = summarize("t", list(range(1, n + 1)), heads, tails, heads, [0, 1, 2, 3], events, positions,
+                  [TargetChange(0, np.zeros((len(heads), 3)))], dt=0.1, radius=0.15)
+    for l, e in enumerate(s.edges):
+        ks = np.flatnonzero(events[:, l])
+        gaps = np.diff(ks)
+        assert e.events == len(ks) and e.back_to_back == int(np.sum(gaps == 1))
+        assert e.min_inter_event_s == (pytest.approx(0.1 * gaps.min()) if len(ks) > 1 else None)
+    for r, i in zip(s.robots, [0, 1, 2, 3], strict=True):
+        mine = [l for l, h in enumerate(heads) if h == i]
+        assert r.updates == int(events[:, mine].any(axis=1).sum())
