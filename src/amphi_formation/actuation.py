@@ -12,9 +12,8 @@ it what each robot would send (every robot at once).
 Optional, off by default: a *deadband* (``actuation.deadband``, m/s; ``CommandHold``). The controller then keeps
 its last command until the new one moved more than the deadband away from it (send-on-delta), so the APF's small
 sample-to-sample changes near d0 no longer re-drive the thrusters; a change at an event, by the safety filter or
-along the APF's repulsion goes out at once. Unlike the gate this changes what the robot
-drives, so it runs inside the controller, where the batch engine, the simulator's lockstep robots and a realtime
-robot all take it from.
+along the APF's repulsion goes out at once. Unlike the gate this changes what the robot drives, so it runs inside
+the controller, where the batch engine, the simulator's lockstep robots and a realtime robot all take it from.
 """
 
 from __future__ import annotations

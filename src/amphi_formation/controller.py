@@ -352,13 +352,14 @@ class FleetController:
         if ff:
             self._updated[:] = False
         self._apply_pending()
+        # the hold right after the command: with table1 the events sensed after it change the next sample's command,
+        # so the next sample's hold is the one that must let them through
         if self.order == "table1":
-            u = self._command(self._apf_now(apf))
+            u = self._hold(self._command(self._apf_now(apf)))
             fired, values, missing = self._sense(k, m_head, m_tail, v_head, v_tail)
         else:
             fired, values, missing = self._sense(k, m_head, m_tail, v_head, v_tail)
-            u = self._command(self._apf_now(apf))
-        u = self._hold(u)
+            u = self._hold(self._command(self._apf_now(apf)))
         if ff:
             self._dead_reckoning = self._dead_reckoning + self.dt * u
         lost = None if self.lost_edges is None else self.sensed[self.lost_edges.lost]

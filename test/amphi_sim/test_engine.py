@@ -128,13 +128,14 @@ def test_streamed_metrics_equal_the_kept_trajectory(name: str) -> None:
         streamed.trajectory()
 
 
-@pytest.mark.parametrize("remote", [False, True])
-def test_a_deadband_holds_the_field_term_but_never_an_event(remote: bool) -> None:
+@pytest.mark.parametrize("remote, order", [(False, "design"), (True, "design"), (False, "table1"),
+                                           (True, "table1")])
+def test_a_deadband_holds_the_field_term_but_never_an_event(remote: bool, order: str) -> None:
     """docs/design.md §21.1: with a deadband wider than any command change, a robot's command still changes at every
     sample where its formation term does (an event of an edge it heads: its own, or, sensed by another robot, the
     sample after); in between it changes only while the APF acts (another robot within d0: a change along the
     repulsion is never held), and less often than without the deadband."""
-    sets: dict[str, object] = {"duration": 10.0, "actuation.deadband": 10.0}
+    sets: dict[str, object] = {"duration": 10.0, "actuation.deadband": 10.0, "order": order}
     if remote:
         sets["edges[1].sensed_by"] = 1  # 3 <- 2 sensed by robot 1: robot 3 applies its events a sample late
     sc = load_scenario(CONFIG / "paper_tuned.yaml", sets)
@@ -147,7 +148,8 @@ def test_a_deadband_holds_the_field_term_but_never_an_event(remote: bool) -> Non
     assert plain.commands is not None
     for b, i in enumerate(sc.controlled):
         mine = es.heads == i
-        delay = (es.sensors != es.heads).astype(int)  # an event sensed elsewhere applies at the next sample
+        # an event sensed elsewhere applies at the next sample; with table1 every event does (the command comes first)
+        delay = np.ones(sc.m, dtype=int) if order == "table1" else (es.sensors != es.heads).astype(int)
         updates = np.zeros(sc.samples + 1, dtype=bool)
         updates[0] = True  # the first command
         for edge in np.flatnonzero(mine):
