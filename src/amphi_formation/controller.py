@@ -377,7 +377,10 @@ class FleetController:
         if self._event_slots:
             force[self._event_slots] = True
             self._event_slots.clear()
-        return self.hold.apply(u, force, self._last_apf)  # None: nobody within d0
+        held = self.hold.apply(u, force, self._last_apf)  # None: nobody within d0
+        if self.safety is not None:
+            self.safety.commanded(held)  # its own dead reckoning integrates what the robot drives
+        return held
 
     def _apply_pending(self) -> None:
         """Δê_l of the headed edges takes the events received from other sensors (in arrival order)."""

@@ -227,3 +227,26 @@ def test_a_robot_that_starts_late_drops_its_obstacle_rows() -> None:
     late.observe(7, rel, valid)
     assert not late.position_known and not late.rows[0, 1]
     assert not late.apply(np.array([[0.6, 0.0, 0.0]]))[1].any()
+
+
+def test_with_a_deadband_the_filter_dead_reckons_the_command_in_force() -> None:
+    """docs/design.md §21.1: the filter's own position is the integral of what the robot drives, which with a deadband
+    is the held command, not the one just computed."""
+    from amphi_formation.assembly import make_controller
+    from amphi_formation.frames import measurements_to_world
+    from amphi_sim.sensing import make_sensing
+
+    sc = load_scenario(CONFIG / "crossing.yaml", {"safety.filter": "cbf", "actuation.deadband": 0.05})
+    ctrl = make_controller(sc, sc.controlled)
+    sensing = make_sensing(sc)
+    p, yaw = sc.initial_positions(), sc.yaws()[sc.controlled]
+    held, prev = 0, None
+    for k in range(200):
+        rel, valid = sensing.measure(p, yaw)
+        out = ctrl.step(k, measurements_to_world(rel, yaw), valid, yaw)
+        assert ctrl.safety is not None and ctrl.safety.last_command.tobytes() == out.u.tobytes(), k
+        p = p.copy()
+        p[sc.controlled] += sc.dt * out.u
+        held += out.u is prev
+        prev = out.u
+    assert held > 0  # the deadband did hold commands
