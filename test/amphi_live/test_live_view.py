@@ -28,6 +28,7 @@ from amphi_formation.scenario import Scenario, load_scenario
 from amphi_live.address import free_port
 from amphi_msgs_py import topics
 from amphi_ros.markers import EDGE_ALPHA, PAPER_RGB, TARGET_RGB
+from amphi_ros.sim_node import SimParams
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "config" / "paper_fig8.yaml"
@@ -203,6 +204,11 @@ def test_play_serves_the_bag_with_seek_and_pacing(live_run: LiveRun, tmp_path: P
         client.read_advertised(watched)
         assert "playbackControl" in client.got.server_info["capabilities"]
         client.subscribe(watched)
+        # the SDK takes a subscription on its own task: a pass started at once can log a channel's first messages
+        # before that channel's subscription is in (seen under load: 193 of 200 scene updates). Play until every
+        # watched channel has delivered, so that the pass below is served whole
+        client.playback_control(True, 10.0, None, "prime")
+        client.receive_until(lambda got: all(got.messages[t] for t in watched), 60.0)
         client.playback_control(True, 10.0, 0, "from-the-start")  # seek to the start, play at 10x
         started = time.monotonic()
         client.receive_until(lambda got: any(p[0] == ENDED for p in got.playback), 120.0)
@@ -219,7 +225,11 @@ def test_play_serves_the_bag_with_seek_and_pacing(live_run: LiveRun, tmp_path: P
         assert ks[start:].tolist() == list(range(sc.samples))  # every pose once, in order
         tfs = got.messages[topics.TF]
         assert sum(tr.child_frame_id == topics.base_frame(1) for _, m in tfs for tr in m.transforms) >= sc.samples
-        assert len(got.messages[topics.MARKERS]) >= sc.samples // 4
+        scenes = _samples([a.markers[0].header.stamp.sec * 10**9 + a.markers[0].header.stamp.nanosec
+                           for _, a in got.messages[topics.MARKERS]], sc.dt)
+        first = int(np.flatnonzero(scenes == 0)[-1])  # the scene updates of the replay from the seek on
+        every = round(1.0 / (SimParams().marker_rate_hz * sc.dt))
+        assert scenes[first:].tolist() == list(range(0, sc.samples, every))  # every one in the bag, once, in order
         assert wall >= 0.8 * sc.duration / 10  # paced at 10x the bag's speed, not faster
         n_before = len(poses)
         client.playback_control(True, 10.0, int(30e9), "to-30-s")  # seek into the bag after the end
