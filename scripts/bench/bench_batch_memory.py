@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from _common import REPO, format_table, machine_info, machine_line, markdown_table, write_results
+from _common import REPO, publish_table
 
 CHILD = r"""
 import json, os, resource, sys, time, tracemalloc
@@ -87,17 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         {"part": "peak RSS of the process (ru_maxrss; with tracemalloc's own bookkeeping)", "mb": got["peak_rss_mb"]},
     ] + [{"part": f"  held: {s['where']}", "mb": s["mb"]} for s in got["held_sites"]]
     columns = [("part", "part", ""), ("mb", "MB", ".1f")]
-    info = machine_info()
-    print(machine_line(info))
-    print(format_table(rows, columns))
-    print()
-    print(markdown_table(rows, columns))
-    command = "python scripts/bench/bench_batch_memory.py" + (
-        f" --robots {args.robots} --samples {args.samples}" if (args.robots, args.samples) != (10000, 6000) else "")
-    print(f"\nreproduce: {command}")
-    path = write_results("bench_batch_memory", rows, info, {"raw": got},
-                         path=Path(args.json) if args.json else None)
-    print(f"wrote {path}")
+    publish_table("bench_batch_memory", rows, columns, {"raw": got}, Path(args.json) if args.json else None)
     return 0
 
 

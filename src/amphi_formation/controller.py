@@ -373,8 +373,10 @@ class FleetController:
         neighbour faster than its computed command would)."""
         if not self.deadband:
             return u
-        force = self._filtered.copy() if self.safety is not None else np.zeros(len(self._slot), dtype=bool)
-        if self._event_slots:
+        force = self._filtered.copy() if self.safety is not None else None
+        if self._event_slots:  # most samples have none: no mask to build
+            if force is None:
+                force = np.zeros(len(self._slot), dtype=bool)
             force[self._event_slots] = True
             self._event_slots.clear()
         held = self.hold.apply(u, force, self._last_apf)  # None: nobody within d0

@@ -118,5 +118,9 @@ def test_hold_never_holds_a_change_along_the_repulsion() -> None:
     first = hold.apply(np.zeros((2, 3)))
     away = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
     small = np.array([[0.001, 0.0, 0.0], [-0.001, 0.0, 0.0]])  # robot 0 pushes away more, robot 1 less
-    assert hold.apply(small, away=away).tolist() == [[0.001, 0.0, 0.0], [0.0, 0.0, 0.0]]
-    assert hold.apply(small, away=np.zeros((2, 3))) is not first  # orthogonal or no field: the deadband decides
+    second = hold.apply(small, away=away)
+    assert second is not first and second.tolist() == [[0.001, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    nearby = np.array([[0.003, 0.0, 0.0], [0.0, 0.002, 0.0]])
+    assert hold.apply(nearby, away=np.zeros((2, 3))) is second  # no field: the deadband decides, both held
+    assert hold.apply(nearby, away=np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0]])).tolist() == \
+        [[0.001, 0.0, 0.0], [0.0, 0.002, 0.0]]  # robot 1's change is along its push, robot 0's across it
