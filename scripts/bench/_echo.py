@@ -1,15 +1,17 @@
 """The floor of a robot node's cost: a node that only takes its stereo cloud and answers with a command.
 
     python scripts/bench/_echo.py source RATE_HZ N_ROBOTS DURATION_S     # /clock + N clouds at RATE_HZ
-    python scripts/bench/_echo.py echo ID [--raw] [--sim-time] [--lockstep]  # take /robot<ID>/stereo/points, answer
+    python scripts/bench/_echo.py echo ID [--raw] [--sim-time] [--lockstep] [--every N]  # take its cloud, answer
     python scripts/bench/_echo.py ping N_ROBOTS ROUNDS OUT_JSON          # lockstep floor: N clouds, wait N answers
 
 Same topics, types and QoS as a realtime run (amphi_msgs_py), the lean executor, no computation: what is left is
 rclpy, Fast DDS and the wake-ups. ``--raw`` takes and publishes serialized bytes (as the robot node's per-sample
-topics do), ``--sim-time`` subscribes /clock as a robot on sim time (realtime at another speed than 1x) does.
-bench_robot_loop.py measures its CPU. ``ping`` is the lockstep floor (bench_targets.py): like the sim of a
-lockstep run it publishes a cloud to each of N echo nodes and waits for all N answers before the next round; it
-writes the round-trip times (ms) of ROUNDS rounds after a warm-up.
+topics do), ``--sim-time`` subscribes /clock as a robot on sim time (realtime at another speed than 1x) does,
+``--every N`` answers only every N-th cloud (an event-driven robot takes every cloud but sends a command only when it
+changes: N = samples per command it sends). bench_robot_loop.py and bench_targets.py measure its CPU. ``ping`` is
+the lockstep floor (bench_targets.py): like the sim of a lockstep run it publishes a cloud to each of N echo nodes
+and waits for all N answers before the next round; it writes the round-trip times (ms) of ROUNDS rounds after a
+warm-up.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import rclpy  # noqa: E402
 from geometry_msgs.msg import TwistStamped  # noqa: E402
 from rclpy.clock import Clock, ClockType  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
@@ -49,6 +52,8 @@ def source(rate: float, n: int, duration: float) -> None:
     dt_ns = round(1e9 / rate)
 
     def tick() -> None:
+        if not node.context.ok():  # SIGINT shut the context down within this spin: nothing may be published
+            return
         k[0] += 1
         ns = k[0] * dt_ns
         if clock.get_subscription_count():
@@ -104,15 +109,19 @@ def ping(n: int, rounds: int, out_path: str) -> None:
         json.dump(rtts, f)
 
 
-def echo(rid: int, raw: bool, sim_time: bool, lockstep: bool = False) -> None:
+def echo(rid: int, raw: bool, sim_time: bool, lockstep: bool = False, every: int = 1) -> None:
     node = Node(topics.ROBOT_NODE_NAME, namespace=topics.robot_namespace(rid), parameter_overrides=[
         Parameter("use_sim_time", value=sim_time)], **NODE_OPTIONS)
     pub = publisher(node, TwistStamped, topics.cmd_vel_topic(rid), qos.cmd_qos())
     frame = topics.base_frame(rid)
     out = TwistStamped()
     out.header.frame_id = frame
+    taken = [0]
 
     def on_cloud(msg: object) -> None:
+        taken[0] += 1
+        if taken[0] % every:
+            return
         stamp = msg.header.stamp  # type: ignore[attr-defined]
         if raw:
             pub.publish(rawcdr.encode_twist_stamped(stamp, frame, (0.0, 0.0, 0.0)))
@@ -142,9 +151,13 @@ def main(argv: list[str]) -> int:
         elif argv[1] == "ping":
             ping(int(argv[2]), int(argv[3]), argv[4])
         else:
-            echo(int(argv[2]), "--raw" in argv, "--sim-time" in argv, "--lockstep" in argv)
+            every = int(argv[argv.index("--every") + 1]) if "--every" in argv else 1
+            echo(int(argv[2]), "--raw" in argv, "--sim-time" in argv, "--lockstep" in argv, max(1, every))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():  # a publish racing the SIGINT that stops the process is not an error
+            raise
     finally:
         rclpy.try_shutdown()
     return 0

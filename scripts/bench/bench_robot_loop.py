@@ -107,11 +107,13 @@ def robot_case(policy: str, rate: float, duration: float, warmup: float, fleet: 
             "rejected": st[0]["rejected"]}
 
 
-def floor_case(rate: float, duration: float, warmup: float, raw: bool, sim_time: bool = False) -> dict[str, Any]:
+def floor_case(rate: float, duration: float, warmup: float, raw: bool, sim_time: bool = False,
+               every: int = 1) -> dict[str, Any]:
+    """Echo robot 1's CPU (3 echo nodes and a cloud source at ``rate``): answering every ``every``-th cloud."""
     env = ros_env({"ROS_DOMAIN_ID": str(free_domain())})
     procs: list[subprocess.Popen[bytes]] = []
     try:
-        flags = (["--sim-time"] if sim_time else []) + (["--raw"] if raw else [])
+        flags = (["--sim-time"] if sim_time else []) + (["--raw"] if raw else []) + ["--every", str(every)]
         for rid in (1, 2, 3):
             procs.append(subprocess.Popen([sys.executable, str(HERE / "_echo.py"), "echo", str(rid), *flags],
                                           env=env))
@@ -129,7 +131,7 @@ def floor_case(rate: float, duration: float, warmup: float, raw: bool, sim_time:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=10)
-    return {**got, "receive": None, "math": None, "publish": None, "other": None, "msgs_out": rate}
+    return {**got, "receive": None, "math": None, "publish": None, "other": None, "msgs_out": rate / every}
 
 
 def main(argv: list[str] | None = None) -> int:

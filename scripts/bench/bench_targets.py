@@ -11,7 +11,9 @@ Rows (the figure, and what it is measured against in the same run):
   the old behaviour: one per sample); the target is U_i + heartbeats (N·dt / 0.5 s), U_i from the same run.
 * ``robot_cpu``: CPU (user + sys per wall second, /proc) of robot 1's process in a realtime paper_tuned run at
   50 Hz (dt = 0.02 s), event-driven next to time-driven; split into the node's thread (and, within it, the sample
-  callbacks' own counters) and Fast DDS's threads.
+  callbacks' own counters) and Fast DDS's threads; and the floor in the same run: robot 1 of three echo nodes
+  (scripts/bench/_echo.py --raw: the same cloud at 50 Hz taken as raw bytes, no computation) answering every cloud,
+  and answering as often as robot 1 sent commands in the event-driven run.
 * ``simulate``: ``amphi simulate config/paper_tuned.yaml``, the whole process, against the independent plain-numpy
   script of the same run (scripts/bench/_plain_numpy.py), alternating; median wall and peak RSS (GNU time); both
   with the bytecode cache (``side_by_side``).
@@ -207,17 +209,28 @@ def row_commands(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def row_robot_cpu(args: argparse.Namespace) -> dict[str, Any]:
+    from bench_robot_loop import floor_case
+
     load0 = load1()
     on = realtime_run(0.02, 0.5, args.duration, 8.0)
     off = realtime_run(0.02, 0.0, args.duration, 8.0)
+    # the floor: a node that takes the same 50 Hz cloud and computes nothing, answering every cloud (as the
+    # time-driven robot does) and answering as often as robot 1 sent a command in the event-driven run
+    every = max(1, round(on["samples"] / max(1, on["messages"][0])))
+    floor_all = floor_case(50.0, args.duration, 8.0, raw=True)
+    floor_event = floor_case(50.0, args.duration, 8.0, raw=True, every=every)
     return {"figure": "robot node CPU, realtime 50 Hz, paper_tuned robot 1", "today": "0.064 core",
             "measured": f"{on['core']:.3f} core: node thread {on['main_thread_core']:.3f} (its sample callbacks "
                         f"{on['receive_core'] + on['math_core'] + on['publish_core']:.3f}, publish phase "
                         f"{on['publish_core']:.4f}), Fast DDS threads {on['dds_threads_core']:.3f}",
-            "reference": f"time-driven {off['core']:.3f} core (publish phase {off['publish_core']:.4f})",
+            "reference": f"time-driven {off['core']:.3f} core (publish phase {off['publish_core']:.4f}); floor, a "
+                         f"node that takes the cloud and computes nothing (_echo.py --raw): {floor_event['core']:.3f} "
+                         f"core answering every {every}th cloud (robot 1's rate), {floor_all['core']:.3f} every cloud",
             "target": "<= 0.03 core", "met": on["core"] <= 0.03, "load": f"{load0:.1f}/{load1():.1f}",
             "command": f"amphi run config/paper_tuned.yaml --mode realtime --set dt=0.02 --duration "
-                       f"{args.duration:g} --cmd-heartbeat 0.5 (and 0)", "event_driven": on, "time_driven": off}
+                       f"{args.duration:g} --cmd-heartbeat 0.5 (and 0); scripts/bench/_echo.py echo ID --raw "
+                       f"--every {every} (and 1)", "event_driven": on, "time_driven": off,
+            "floor_every": every, "floor_event_driven": floor_event, "floor_time_driven": floor_all}
 
 
 def ping_floor(robots: int, rounds: int) -> dict[str, float]:
