@@ -19,10 +19,10 @@ file, a newcomer under an expected name that the file does not list yet (a resta
 ``hold`` messages are kept and handed over once it is admitted, rejected if it turns out foreign. The intruder is
 logged once and listed in diagnostics (``intruders``) and the run's summary.
 
-Cost: admission per message is a version check and a set lookup; the graph (~0.1-0.2 ms a topic) is read when a
-participant is unknown (at most every ``GRAPH_EVERY_S`` per participant), when the matched publisher count changes
-(per-topic mode) and round-robin from the nodes' 0.2 s status timer (:class:`GuardRotation`, ``PER_TICK`` topics a
-tick).
+Cost: admission per message is a version check and a set lookup; the graph (~0.1 ms a topic:
+:func:`amphi_ros.identity.graph_publishers`) is read when a participant is unknown (at most every ``GRAPH_EVERY_S``
+per participant), when the matched publisher count changes (per-topic mode) and round-robin from the nodes' 0.2 s
+status timer (:class:`GuardRotation`, ``PER_TICK`` topics a tick).
 """
 
 from __future__ import annotations
@@ -317,12 +317,12 @@ class PublisherGuard:
     def _read_graph(self) -> None:
         """Who publishes on the topic now: participants, their names, intruders, and the per-topic verdict."""
         count = self._sub.get_publisher_count()
-        infos = self._node.get_publishers_info_by_topic(self.topic)
+        infos = identity.graph_publishers(self._node, self.topic)
         on_topic: dict[bytes, set[str]] = {}
-        for info in infos:
-            named = on_topic.setdefault(identity.participant(info.endpoint_gid), set())
-            if info.node_name not in (UNKNOWN_NAME, ""):
-                named.add(endpoint_node(info.node_namespace, info.node_name))
+        for prefix, namespace, name in infos:
+            named = on_topic.setdefault(prefix, set())
+            if name not in (UNKNOWN_NAME, ""):
+                named.add(endpoint_node(namespace, name))
         self._on_topic = {p: frozenset(n) for p, n in on_topic.items()}
         if not self.roster.from_file:  # first come: a forger's claim is open again once the pinned one has left
             for p, name in list(self._forged.items()):

@@ -242,3 +242,34 @@ def test_a_diagnostics_flood_does_not_delay_the_control_loop(tmp_path: Path,
     record_property("flood_messages", sent)
     record_property("flood_rate_hz", round(sent / FLOOD_S))
     record_property("held_commands", sum(s["extra"]["held_commands"].values()))
+
+
+def test_the_graph_read_of_the_guards_lists_what_rclpy_lists(contexts: list[Context]) -> None:
+    """identity.graph_publishers reads rclpy's C call without building TopicEndpointInfo objects: the same
+    publishers (participant, namespace, name) as ``Node.get_publishers_info_by_topic``, for a remapped-free resolved
+    topic with publishers of three participants, two in one of them."""
+    ctx_reader, ctx_a, ctx_b, _ = contexts
+    reader = rclpy.create_node("reader", context=ctx_reader)
+    a = rclpy.create_node(topics.ROBOT_NODE_NAME, namespace=topics.robot_namespace(1), context=ctx_a)
+    b = rclpy.create_node("mallory", context=ctx_b)
+    topic = topics.event_topic(3, 2)
+    try:
+        sub = reader.create_subscription(Vector3Stamped, topic, lambda _m: None, qos.event_qos())
+        pubs = [a.create_publisher(Vector3Stamped, topic, qos.event_qos()) for _ in range(2)]
+        pubs.append(b.create_publisher(Vector3Stamped, topic, qos.event_qos()))
+        reader_pub = reader.create_publisher(Vector3Stamped, topic, qos.event_qos())
+
+        def public() -> list[tuple[bytes, str, str]]:
+            return sorted((identity.participant(i.endpoint_gid), i.node_namespace, i.node_name)
+                          for i in reader.get_publishers_info_by_topic(topic))
+
+        wait_for(lambda: len(public()) == 4 and all(n != "_NODE_NAME_UNKNOWN_" for _, _, n in public()), 30,
+                 "the graph to name every publisher")
+        got = sorted(identity.graph_publishers(reader, sub.topic_name))
+        assert got == public()
+        assert {(ns, name) for _, ns, name in got} == {("/robot1", topics.ROBOT_NODE_NAME), ("/", "mallory"),
+                                                       ("/", "reader")}
+        assert len({p for p, _, _ in got}) == 3 and reader_pub is not None
+    finally:
+        for n in (reader, a, b):
+            n.destroy_node()
