@@ -17,7 +17,7 @@ does, with its exit status: a whole run in one process, the layout ROS 2 calls c
 goes through DDS (recorders and Foxglove see the same topics), but Fast DDS delivers within the process without the
 cross-process wake-ups of a lockstep round. How much that gains depends on the machine (scripts/bench/bench_lockstep.py,
 paper_tuned): on an Intel Xeon VM, where the wake-ups bound the round, 15.8-17.3x against 7.1-7.4x with a process per
-robot; on an AMD EPYC VM, where the CPU per sample does, no faster: 6.5-7.4x against 6.6-8.1x (README,
+robot; on an AMD EPYC VM, where the CPU per sample does, no faster: 5.7-7.4x against 6.6-8.1x (README,
 "Performance").
 
 The scenario is loaded once (``--scenario``, else the first robot's ``scenario_file`` parameter) and shared by the

@@ -173,7 +173,10 @@ def test_sigstop_robot_2_s_realtime_holds_commands_then_recovers(tmp_path: Path,
     held = s["extra"]["held_commands"]
     expected = 2.0 * factor / s["dt"]  # samples the sim integrated while robot 2 was stopped
     assert held["2"] >= 0.6 * expected, held
-    assert held["2"] > 3 * max(held["1"], held["3"]) or held["2"] - max(held["1"], held["3"]) >= 0.5 * expected
+    # the others hold nothing (7 of 7 runs: 0 / 74-76 / 0); once (12-18) every robot was held ~80 samples, as if the
+    # sim itself had stalled for the stop: the logs say whether it fell behind the wall clock
+    assert held["2"] > 3 * max(held["1"], held["3"]) or held["2"] - max(held["1"], held["3"]) >= 0.5 * expected, \
+        run.failure(f"held {held}")
     status2 = json.loads((run.run_dir / "robot2.status.json").read_text())
     assert int(status2["held_samples"]) >= 0.5 * expected, status2  # its clouds were lost or too old
     err = edge_errors(sc_file, np.load(run.run_dir / "positions.npy"))
