@@ -27,10 +27,10 @@ from __future__ import annotations
 import ctypes
 import os
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.node import Node
+if TYPE_CHECKING:
+    from rclpy.node import Node
 
 GID_SIZE = 16  # RMW_GID_STORAGE_SIZE in Jazzy
 PREFIX_SIZE = 12  # DDS GUID prefix: the participant
@@ -168,9 +168,6 @@ def publisher_gid(publisher: Any) -> bytes | None:
     return bytes(gid.data)
 
 
-_PUBLISHERS_INFO = getattr(_rclpy, "rclpy_get_publishers_info_by_topic", None)
-
-
 def graph_publishers(node: Node, topic: str) -> list[tuple[bytes, str, str]]:
     """Every publisher the ROS graph lists on ``topic``, a resolved name (``Subscription.topic_name``): (participant,
     node namespace, node name; ``""`` or ``_NODE_NAME_UNKNOWN_`` until its discovery info arrives).
@@ -179,11 +176,15 @@ def graph_publishers(node: Node, topic: str) -> list[tuple[bytes, str, str]]:
     each entry in a TopicEndpointInfo whose QoSProfile it builds and validates in Python, which is most of its
     cost (~210 against ~80 µs for 3 publishers here) and which the guards never read; the nodes' status ticks read
     4 topics each (amphi_ros.guard.GuardRotation)."""
-    if _PUBLISHERS_INFO is None or not isinstance(node, Node):  # another rclpy, or a stand-in node: the public call
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+    from rclpy.node import Node  # imported here: the orchestrator's use of this module needs no rclpy.node
+
+    read = getattr(rclpy_implementation, "rclpy_get_publishers_info_by_topic", None)
+    if read is None or not isinstance(node, Node):  # another rclpy, or a stand-in node: the public call
         return [(participant(i.endpoint_gid), i.node_namespace, i.node_name)
                 for i in node.get_publishers_info_by_topic(topic)]
     with node.handle:
-        infos = _PUBLISHERS_INFO(node.handle, topic, False)
+        infos = read(node.handle, topic, False)
     return [(participant(x["endpoint_gid"]), x["node_namespace"], x["node_name"]) for x in infos]
 
 
