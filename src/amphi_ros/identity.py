@@ -173,9 +173,9 @@ def graph_publishers(node: Node, topic: str) -> list[tuple[bytes, str, str]]:
     node namespace, node name; ``""`` or ``_NODE_NAME_UNKNOWN_`` until its discovery info arrives).
 
     The same entries as ``Node.get_publishers_info_by_topic``, read from rclpy's C call: that method also wraps
-    each entry in a TopicEndpointInfo whose QoSProfile it builds and validates in Python, which is most of its
-    cost (~210 against ~80 µs for 3 publishers here) and which the guards never read; the nodes' status ticks read
-    4 topics each (amphi_ros.guard.GuardRotation)."""
+    each entry in a TopicEndpointInfo whose QoSProfile it builds and validates in Python, most of its cost, which the
+    guards never read (each node's status tick reads 4 topics: amphi_ros.guard.GuardRotation). A realtime robot's
+    CPU did not change measurably with it (scripts/bench/results/bench_ab_graph_read.json)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation
     from rclpy.node import Node  # imported here: the orchestrator's use of this module needs no rclpy.node
 
