@@ -1,6 +1,6 @@
 """Robot 1's per-sample work without ROS, back to back and with a sleep between samples: the cold-cache cost.
 
-    python scripts/bench/bench_loop_sleep.py                  # pauses 0, 1 ms, 20 ms; 3 rounds (~30 s)
+    python scripts/bench/bench_loop_sleep.py                  # pauses 0, 1 ms, 20 ms; 3 rounds (~1 min)
     python scripts/bench/bench_loop_sleep.py --rounds 5 --start 400 --samples 600
 
 What runs is what the robot node does with each cloud, minus rclpy and DDS: the cloud's bytes as the sim encodes
@@ -10,7 +10,8 @@ then ``rawcdr.decode_cloud``, ``validate.read_cloud`` and ``RobotLoop.cloud_samp
 taken around that work only, so the sleep itself costs nothing; the figure is µs of CPU per sample, median over
 rounds, the pauses interleaved within each round. A node at 50 Hz sleeps 20 ms between clouds. Compare it with the
 node's own counters (receive + math µs, bench_robot_cold.py) and, times 50 Hz, with what the robot CPU row of
-bench_targets.py leaves above its floor.
+bench_targets.py leaves above its floor. The control case runs the same schedule around plain Python arithmetic
+that touches little memory: what the CPU itself (clock frequency, idle states) accounts for after a sleep.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from amphi_sim.engine import run_batch  # noqa: E402
 from amphi_sim.sensing import make_sensing  # noqa: E402
 
 PAUSES_S = (0.0, 0.001, 0.02)
+CONTROL_ITERATIONS = 1500  # about as long as robot 1's sample back to back (~150 µs here)
 
 
 def clouds(start: int, samples: int) -> tuple[Any, int, list[bytes]]:
@@ -77,6 +79,21 @@ def run(sc: Any, rid: int, data: list[bytes], pause_s: float, start: int) -> flo
     return total / (len(data) - start) / 1e3
 
 
+def control(samples: int, pause_s: float) -> float:
+    """The same schedule around a loop of plain Python integer arithmetic that touches little memory: how much of
+    the slow-down after a sleep the CPU itself accounts for (clock frequency, idle states), rather than caches."""
+    total = 0
+    for _ in range(samples):
+        if pause_s:
+            time.sleep(pause_s)
+        t = time.thread_time_ns()
+        acc = 0
+        for i in range(CONTROL_ITERATIONS):
+            acc += i * i
+        total += time.thread_time_ns() - t
+    return total / samples / 1e3
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=3)
@@ -87,16 +104,22 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     sc, rid, data = clouds(args.start, args.samples)
     run(sc, rid, data, 0.0, args.start)  # warm-up: first allocations
-    got: dict[float, list[float]] = {p: [] for p in PAUSES_S}
+    cases = {"robot 1's sample": lambda pause: run(sc, rid, data, pause, args.start),
+             "control: plain Python loop": lambda pause: control(args.samples, pause)}
+    got: dict[tuple[str, float], list[float]] = {(c, p): [] for c in cases for p in PAUSES_S}
     for r in range(args.rounds):
         for pause in PAUSES_S if r % 2 == 0 else PAUSES_S[::-1]:
-            got[pause].append(run(sc, rid, data, pause, args.start))
-        print({f"{p * 1e3:g} ms": round(v[-1], 1) for p, v in got.items()}, file=sys.stderr, flush=True)
-    hot = statistics.median(got[0.0])
-    rows = [{"pause_ms": p * 1e3, "us_per_sample": statistics.median(v), "runs_us": [round(x, 1) for x in v],
-             "vs_back_to_back": statistics.median(v) / hot, "core_at_50hz": statistics.median(v) * 50 / 1e6}
-            for p, v in got.items()]
-    columns = [("pause_ms", "sleep before each sample [ms]", "g"), ("us_per_sample", "CPU per sample [µs]", ".0f"),
+            for case, fn in cases.items():
+                got[case, pause].append(fn(pause))
+        print({f"{c[:7]} {p * 1e3:g} ms": round(v[-1], 1) for (c, p), v in got.items()}, file=sys.stderr, flush=True)
+    rows = []
+    for (case, pause), v in got.items():
+        hot = statistics.median(got[case, 0.0])
+        rows.append({"case": case, "pause_ms": pause * 1e3, "us_per_sample": statistics.median(v),
+                     "runs_us": [round(x, 1) for x in v], "vs_back_to_back": statistics.median(v) / hot,
+                     "core_at_50hz": statistics.median(v) * 50 / 1e6})
+    columns = [("case", "case", ""), ("pause_ms", "sleep before each sample [ms]", "g"),
+               ("us_per_sample", "CPU per sample [µs]", ".0f"),
                ("vs_back_to_back", "× back to back", ".2f"), ("core_at_50hz", "at 50 Hz [core]", ".4f")]
     publish_table("bench_loop_sleep", rows, columns, {"start": args.start, "samples": len(data) - args.start,
                                                       "rounds": args.rounds},
