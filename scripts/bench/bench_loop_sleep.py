@@ -29,7 +29,7 @@ add_src_to_path()
 
 from amphi_formation.scenario import load_scenario  # noqa: E402
 from amphi_msgs_py import rawcdr, topics  # noqa: E402
-from amphi_msgs_py.convert import sample_time_ns  # noqa: E402
+from amphi_msgs_py.convert import sample_time_ns, stamp_to_ns  # noqa: E402
 from amphi_msgs_py.validate import read_cloud  # noqa: E402
 from amphi_ros.robot_loop import MAX_RELATIVE_M, RobotLoop, RobotOptions  # noqa: E402
 from amphi_sim.engine import run_batch  # noqa: E402
@@ -70,7 +70,7 @@ def run(sc: Any, rid: int, data: list[bytes], pause_s: float, start: int) -> flo
         t = time.thread_time_ns()
         msg = rawcdr.decode_cloud(raw)
         reason, ids, xyz = read_cloud(msg, frame, loop.known_ids, MAX_RELATIVE_M, rid, loop.rigs)
-        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        stamp = stamp_to_ns(msg.header.stamp)  # as the robot node reads it
         k, stamp_reason = loop.cloud_sample(stamp)
         assert reason is None and stamp_reason is None, (reason, stamp_reason)
         loop.run_sample(k, stamp, ids, xyz)
