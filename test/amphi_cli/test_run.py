@@ -373,6 +373,32 @@ def test_prepare_keeps_a_users_dds_profile_and_refuses_a_used_run_dir(tmp_path: 
         orchestrator.prepare(opts)
 
 
+LOOPBACK_LOCATOR = "<locator><udpv4><address>127.0.0.1</address></udpv4></locator>"
+
+
+@pytest.mark.parametrize(("scenario", "mode", "env", "loopback"), [
+    ("paper_fig8.yaml", "realtime", {}, True),  # one host: no shared-memory port a frozen robot could hold
+    ("paper_fig8.yaml", "lockstep", {}, False),  # a frozen robot stops the clock anyway: shared memory's speed
+    ("paper_fig8.yaml", "realtime", {"ROS_STATIC_PEERS": "192.168.50.11"}, False),  # other machines take part
+    ("images_triangle.yaml", "realtime", {}, False),  # images need the 32 MB shared-memory segment
+])
+def test_prepare_puts_realtime_user_data_on_loopback_udp_on_one_host(tmp_path: Path, scenario: str, mode: str,
+                                                                    env: dict[str, str], loopback: bool) -> None:
+    opts = orchestrator.RunOptions(str(CONFIG / scenario), mode=mode, domain_id=5, run_dir=str(tmp_path / "r"))
+    xml = orchestrator.prepare(opts, base_env=env).profile_file.read_text()  # type: ignore[union-attr]
+    assert (LOOPBACK_LOCATOR in xml) == loopback and ("<defaultUnicastLocatorList>" in xml) == loopback
+    assert ("<segment_size>33554432</segment_size>" in xml) == scenario.startswith("images")
+    assert "<leaseDuration>" in xml
+
+
+def test_one_host_needs_localhost_discovery_and_no_static_peers() -> None:
+    from amphi_cli.orchestrator.dds import one_host
+
+    assert one_host("LOCALHOST", {}) and one_host("LOCALHOST", {"ROS_STATIC_PEERS": " "})
+    assert not one_host("SUBNET", {}) and not one_host("SYSTEM_DEFAULT", {})
+    assert not one_host("LOCALHOST", {"ROS_STATIC_PEERS": "10.0.0.2;10.0.0.3"})
+
+
 def test_pick_domain_id_skips_domains_in_use() -> None:
     busy = {5, 6, 7}
     assert orchestrator.pick_domain_id(lambda d: d in busy, start=4) == 8

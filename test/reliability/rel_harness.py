@@ -339,3 +339,15 @@ def fastdds_files_of(pids: Sequence[int]) -> list[str]:
 
     owned = orchestrator.shm_owned_by(pids)
     return sorted(set().union(*owned.values())) if owned else []
+
+
+def shm_listening_ports(pid: int) -> list[int]:
+    """The Fast DDS shared-memory ports this process listens on: one receive thread ``dds.shm.<port>`` each (the
+    watchdog ``dds.shm.wdog`` is not a port)."""
+    ports = []
+    for comm in Path(f"/proc/{pid}/task").glob("*/comm"):
+        with suppress(OSError):
+            name = comm.read_text().strip()
+            if name.startswith("dds.shm.") and name[len("dds.shm."):].isdigit():
+                ports.append(int(name[len("dds.shm."):]))
+    return sorted(ports)

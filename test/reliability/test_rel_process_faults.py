@@ -18,7 +18,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rel_harness import AmphiRun, alive, edge_errors, first_time_below, observer, scenario_file, wait_for
+from rel_harness import (
+    AmphiRun,
+    alive,
+    edge_errors,
+    first_time_below,
+    observer,
+    scenario_file,
+    shm_listening_ports,
+    wait_for,
+)
 from rosgraph_msgs.msg import Clock
 
 from amphi_cli import orchestrator
@@ -158,6 +167,10 @@ def test_sigstop_robot_2_s_realtime_holds_commands_then_recovers(tmp_path: Path,
         run.wait_ready()
         wait_for(lambda: sim_time(obs) >= 12.0, 40, "sim time 12 s", run.failure, obs.spin)
         victim = run.pids()["robot2"]
+        # a process frozen while it holds its own shared-memory port's mutex blocks every writer to that port (the
+        # sim: docs/reliability.md "A frozen robot and shared memory"); a realtime run's nodes listen on none
+        assert {name: shm_listening_ports(pid) for name, pid in run.pids().items()} == \
+            {name: [] for name in run.pids()}
         t_stop = sim_time(obs)
         os.kill(victim, signal.SIGSTOP)
         try:
@@ -173,8 +186,8 @@ def test_sigstop_robot_2_s_realtime_holds_commands_then_recovers(tmp_path: Path,
     held = s["extra"]["held_commands"]
     expected = 2.0 * factor / s["dt"]  # samples the sim integrated while robot 2 was stopped
     assert held["2"] >= 0.6 * expected, held
-    # the others hold nothing (7 of 7 runs: 0 / 74-76 / 0); once (12-18) every robot was held ~80 samples, as if the
-    # sim itself had stalled for the stop: the logs say whether it fell behind the wall clock
+    # the others hold nothing (0 / 74-76 / 0); with shared-memory user data every robot was sometimes held ~80
+    # samples: the sim had stalled for the stop (fixed, see above; the logs say whether it fell behind the clock)
     assert held["2"] > 3 * max(held["1"], held["3"]) or held["2"] - max(held["1"], held["3"]) >= 0.5 * expected, \
         run.failure(f"held {held}")
     status2 = json.loads((run.run_dir / "robot2.status.json").read_text())

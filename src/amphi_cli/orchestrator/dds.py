@@ -78,15 +78,38 @@ LARGE_DATA_RTPS_XML = """\
 """
 
 
-def fastdds_profile(large_data: bool = False) -> str:
+# A frozen process and shared memory (docs/reliability.md "A frozen robot and shared memory"): Fast DDS guards each
+# shared-memory listening port with an interprocess mutex, and a process stopped while one of its threads holds its
+# own port's mutex (the listener between wake-up and the next wait) blocks every writer to that port until it runs
+# again: a SIGSTOPped robot then froze the realtime sim's clock (`scripts/repro_frozen_listener.sh`). Announcing only a
+# UDP locator on 127.0.0.1 for user data leaves no shared-memory listening port (discovery is UDP already under
+# LOCALHOST). It costs lockstep ~4 % (8.57x against 8.96x, bench_ab.py), where a frozen robot stops the clock by design,
+# so only realtime runs take it; image runs need the 32 MB segment.
+LOOPBACK_USER_DATA_XML = """\
+      <defaultUnicastLocatorList>
+        <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+      </defaultUnicastLocatorList>
+"""
+
+
+def fastdds_profile(large_data: bool = False, loopback_user_data: bool = False) -> str:
     """The participant profile of a run's processes: FASTDDS_PROFILE_XML, with a 32 MB shared-memory transport
-    when the run moves camera images (``large_data``)."""
-    if not large_data:
-        return FASTDDS_PROFILE_XML
-    xml = FASTDDS_PROFILE_XML.replace('<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n',
-                                      '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
-                                      + LARGE_DATA_TRANSPORTS_XML)
-    return xml.replace("    <rtps>\n", "    <rtps>\n" + LARGE_DATA_RTPS_XML)
+    when the run moves camera images (``large_data``), else, with ``loopback_user_data`` (every participant on this
+    host), user data over UDP on 127.0.0.1 and no shared-memory listening port."""
+    if large_data:
+        xml = FASTDDS_PROFILE_XML.replace('<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n',
+                                          '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+                                          + LARGE_DATA_TRANSPORTS_XML)
+        return xml.replace("    <rtps>\n", "    <rtps>\n" + LARGE_DATA_RTPS_XML)
+    if loopback_user_data:
+        return FASTDDS_PROFILE_XML.replace("    <rtps>\n", "    <rtps>\n" + LOOPBACK_USER_DATA_XML)
+    return FASTDDS_PROFILE_XML
+
+
+def one_host(discovery_range: str, env: Mapping[str, str]) -> bool:
+    """Whether every participant a run can reach is on this host: ``LOCALHOST`` discovery and no
+    ``ROS_STATIC_PEERS`` (with peers, other machines join over the network)."""
+    return discovery_range == "LOCALHOST" and not env.get("ROS_STATIC_PEERS", "").strip()
 
 
 def domain_in_use(domain_id: int) -> bool:
