@@ -5,8 +5,9 @@ batch engine.
 The namespaces are created here (``ip netns add``, as root) and deleted in ``finally``; they have no link to the
 host's namespace, so traffic can only flow between them. Discovery is configured explicitly: no multicast
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and the other computers' addresses as static peers
-(``ROS_STATIC_PEERS``); ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` turns off Fast DDS's shared-memory transport (the
-namespaces share /dev/shm), so every message crosses a veth link, which the link counters confirm.
+(``ROS_STATIC_PEERS``). The namespaces share /dev/shm, but Fast DDS uses shared memory only towards participants with
+its own host id (a hash of the IPv4 addresses it sees), which differ here, so every message crosses a veth link,
+which the link counters confirm.
 
 Loss across the links with ``tc netem`` would be the next step; this kernel has no ``sch_netem`` (``tc qdisc add
 ... netem`` answers "Specified qdisc kind is unknown"), so that test skips with the reason.
@@ -101,7 +102,7 @@ def run_across_namespaces(tmp_path: Path, netem_loss: str | None = None) -> tupl
             subprocess.run(["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", dev, "root", "netem", "loss",
                             netem_loss], check=True, capture_output=True, timeout=20)
         peers = ";".join(addr for _, addr, _ in net.values())
-        env = ros_env(domain, ROS_STATIC_PEERS=peers, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+        env = ros_env(domain, ROS_STATIC_PEERS=peers)
         with NodeRun(scenario, tmp_path / "run", domain_id=domain, env=env,
                      prefix=lambda name: ["ip", "netns", "exec", net[name][0]]) as run:
             run.wait_sim(80)
