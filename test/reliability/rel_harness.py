@@ -341,13 +341,14 @@ def fastdds_files_of(pids: Sequence[int]) -> list[str]:
     return sorted(set().union(*owned.values())) if owned else []
 
 
-def shm_listening_ports(pid: int) -> list[int]:
-    """The Fast DDS shared-memory ports this process listens on: one receive thread ``dds.shm.<port>`` each (the
-    watchdog ``dds.shm.wdog`` is not a port)."""
-    ports = []
+def dds_receive_threads(pid: int) -> list[str]:
+    """The names of this process's Fast DDS receive threads, one per listening port: ``dds.udp.<port>`` and
+    ``dds.shm.<port>`` (the shared-memory watchdog ``dds.shm.wdog`` listens on no port)."""
+    names = []
     for comm in Path(f"/proc/{pid}/task").glob("*/comm"):
         with suppress(OSError):
             name = comm.read_text().strip()
-            if name.startswith("dds.shm.") and name[len("dds.shm."):].isdigit():
-                ports.append(int(name[len("dds.shm."):]))
-    return sorted(ports)
+            kind, _, port = name.rpartition(".")
+            if kind in ("dds.udp", "dds.shm") and port.isdigit():
+                names.append(name)
+    return sorted(names)

@@ -21,11 +21,11 @@ import pytest
 from rel_harness import (
     AmphiRun,
     alive,
+    dds_receive_threads,
     edge_errors,
     first_time_below,
     observer,
     scenario_file,
-    shm_listening_ports,
     wait_for,
 )
 from rosgraph_msgs.msg import Clock
@@ -169,8 +169,9 @@ def test_sigstop_robot_2_s_realtime_holds_commands_then_recovers(tmp_path: Path,
         victim = run.pids()["robot2"]
         # a process frozen while it holds its own shared-memory port's mutex blocks every writer to that port (the
         # sim: docs/reliability.md "A frozen robot and shared memory"); a realtime run's nodes listen on none
-        assert {name: shm_listening_ports(pid) for name, pid in run.pids().items()} == \
-            {name: [] for name in run.pids()}
+        threads = {name: dds_receive_threads(pid) for name, pid in run.pids().items()}
+        assert all(any(t.startswith("dds.udp.") for t in ts) for ts in threads.values()), threads  # read them
+        assert not any(t.startswith("dds.shm.") for ts in threads.values() for t in ts), threads
         t_stop = sim_time(obs)
         os.kill(victim, signal.SIGSTOP)
         try:
