@@ -17,16 +17,11 @@ transport="${1:-default}"
 case "$transport" in shm|default) ;; *) echo "repro_frozen_listener: argument must be shm or nothing" >&2; exit 2;; esac
 out="$(mktemp -d /tmp/amphi_frozen.XXXXXX)"
 domain=$((150 + RANDOM % 60))
-python - "$here/config/paper_fig8.yaml" "$out/scenario.yaml" <<'PY'
-import sys, yaml
-d = yaml.safe_load(open(sys.argv[1])); d["duration"] = 32.0
-open(sys.argv[2], "w").write(yaml.safe_dump(d))
-PY
 if [ "$transport" = shm ]; then  # the profile amphi run wrote before the fix (its own, without the loopback locator)
   python -c "from amphi_cli.orchestrator.dds import fastdds_profile; print(fastdds_profile())" > "$out/shm_profile.xml"
   export FASTRTPS_DEFAULT_PROFILES_FILE="$out/shm_profile.xml"
 fi
-amphi run "$out/scenario.yaml" --domain-id "$domain" --run-dir "$out/run" --json "$out/summary.json" \
+amphi run "$here/config/paper_fig8.yaml" --duration 32 --domain-id "$domain" --run-dir "$out/run" --json "$out/summary.json" \
   --mode realtime --realtime-factor 2 > "$out/stdout.txt" 2> "$out/stderr.txt" &
 orch=$!
 trap 'kill "$orch" 2>/dev/null || true' EXIT

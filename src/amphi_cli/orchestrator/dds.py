@@ -83,8 +83,8 @@ LARGE_DATA_RTPS_XML = """\
 # own port's mutex (the listener between wake-up and the next wait) blocks every writer to that port until it runs
 # again: a SIGSTOPped robot then froze the realtime sim's clock (`scripts/repro_frozen_listener.sh`). Announcing only a
 # UDP locator on 127.0.0.1 for user data leaves no shared-memory listening port (discovery is UDP already under
-# LOCALHOST). It costs lockstep ~4 % (8.57x against 8.96x, bench_ab.py), where a frozen robot stops the clock by design,
-# so only realtime runs take it; image runs need the 32 MB segment.
+# LOCALHOST). It costs lockstep ~4 % (8.57x against 8.96x, results/bench_ab_loopback_udp.json), where a frozen robot
+# stops the clock by design, so only realtime runs take it; image runs need the 32 MB segment.
 LOOPBACK_USER_DATA_XML = """\
       <defaultUnicastLocatorList>
         <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
