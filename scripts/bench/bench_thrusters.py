@@ -1,9 +1,11 @@
-"""The thruster layer measured: allocation on a table of commands, a long run against the fake motor controller, and
-the watchdog and e-stop reaction times (docs/thrusters.md).
+"""The thruster layer measured: allocation on a table of commands, a long run against the fake motor controller, the
+watchdog and e-stop reaction times (docs/thrusters.md), and both with the robot node frozen beside it
+(docs/reliability.md "The robot node and the thruster layer on one board").
 
     python scripts/bench/bench_thrusters.py allocation
     python scripts/bench/bench_thrusters.py soak --minutes 10
     python scripts/bench/bench_thrusters.py reaction --trials 20
+    python scripts/bench/bench_thrusters.py frozen --trials 5     # needs gdb: the robot node frozen beside the layer
 
 ``soak`` and ``reaction`` run real ``amphi thrusters --arm`` processes (one per robot, LOCALHOST discovery, a free
 domain id), each writing to its own fake motor controller on a pseudo-terminal (amphi_thrusters.fake) that decodes
@@ -102,7 +104,8 @@ def _ratio_error(got: np.ndarray, want: np.ndarray) -> float:
 class Rig:
     """Thruster node processes (robots ``ids``), each with a fake controller, and this script's publisher node."""
 
-    def __init__(self, ids: list[int], watchdog_s: float, log_dir: Path) -> None:
+    def __init__(self, ids: list[int], watchdog_s: float, log_dir: Path, robot_nodes: bool = True,
+                 thruster_env: dict[str, str] | None = None) -> None:
         import rclpy
         from geometry_msgs.msg import TwistStamped
         from rclpy.executors import SingleThreadedExecutor
@@ -114,7 +117,7 @@ class Rig:
 
         self.ids, self.watchdog_s = ids, watchdog_s
         self.domain = pick_domain_id()
-        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(self.domain),
+        self.env = env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(self.domain),
                    PYTHONPATH=str(REPO / "src"), PYTHONUNBUFFERED="1")
         self.fakes = {i: FakeMotorController(4, 3.0).__enter__() for i in ids}
         self.procs: list[subprocess.Popen[bytes]] = []
@@ -124,7 +127,7 @@ class Rig:
             self.procs.append(subprocess.Popen(
                 [*amphi, "thrusters", "--scenario", str(SCENARIO), "--id", str(i), "--port", self.fakes[i].port,
                  "--arm", "--period", str(PERIOD_S), "--watchdog", str(watchdog_s)],
-                env=env, stdout=log, stderr=subprocess.STDOUT))
+                env={**env, **(thruster_env or {})}, stdout=log, stderr=subprocess.STDOUT))
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.rclpy = rclpy
         self.context = rclpy.context.Context()
@@ -134,10 +137,11 @@ class Rig:
         self.executor.add_node(self.node)
         self.topics, self.TwistStamped, self.Header = topics, TwistStamped, Header
         # a thruster layer takes cmd_vel only from its robot's node: one node per robot, named as the robot's
+        # (robot_nodes False: the caller runs them in processes of its own)
         self.robots = [rclpy.create_node(topics.ROBOT_NODE_NAME, namespace=topics.robot_namespace(i),
-                                         context=self.context) for i in ids]
+                                         context=self.context) for i in ids] if robot_nodes else []
         self.cmd_pubs = {i: r.create_publisher(TwistStamped, topics.cmd_vel_topic(i), qos.cmd_qos())
-                         for i, r in zip(ids, self.robots, strict=True)}
+                         for i, r in zip(ids if robot_nodes else [], self.robots, strict=True)}
         self.stop_pub = self.node.create_publisher(Header, topics.STOP, qos.latched_qos())
 
     def wait_matched(self, timeout_s: float = 60.0) -> None:
@@ -325,6 +329,191 @@ def reaction(args: argparse.Namespace) -> int:
     print(f"results: {write_results('bench_thrusters_reaction', rows, info, extra)}")
     return 0
 
+# ---------------------------------------------------------------------------------------------------- frozen
+def publisher(args: argparse.Namespace) -> int:
+    """(A child of ``frozen``.) Robot ``args.id``'s node stand-in in a process of its own: a node named as the robot's
+    node publishing ``cmd_vel`` 0.5 m/s ahead at 50 Hz from a timer, with Fast DDS's default transports, as
+    ``amphi robot`` started by hand on a robot board has them."""
+    import rclpy
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.executors import ExternalShutdownException
+
+    from amphi_msgs_py import qos, topics
+    from amphi_msgs_py.convert import ns_to_stamp
+
+    rclpy.init(args=[])
+    node = rclpy.create_node(topics.ROBOT_NODE_NAME, namespace=topics.robot_namespace(args.id))
+    pub = node.create_publisher(TwistStamped, topics.cmd_vel_topic(args.id), qos.cmd_qos())
+
+    def tick() -> None:
+        msg = TwistStamped()
+        msg.header.stamp = ns_to_stamp(time.time_ns())
+        msg.header.frame_id = topics.base_frame(args.id)
+        msg.twist.linear.x = 0.5
+        pub.publish(msg)
+
+    node.create_timer(1.0 / 50.0, tick)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _user_shm_port(pid: int) -> int | None:
+    """The user-data shared-memory port process ``pid`` listens on, or None."""
+    from amphi_cli.orchestrator.shm import shm_listening_ports
+
+    return next((port for port in shm_listening_ports(pid) if not 7000 <= port < 7400), None)
+
+
+def _mapping(pid: int, port: int) -> tuple[str, str] | None:
+    """Where process ``pid`` maps shared-memory port ``port``'s file: (start, end) as hex."""
+    for line in Path(f"/proc/{pid}/maps").read_text().splitlines():
+        if line.endswith(f"fastrtps_port{port}"):
+            lo, hi = line.split()[0].split("-")
+            return f"0x{lo}", f"0x{hi}"
+    return None
+
+
+def _freeze(pid: int, seconds: float, inside: tuple[str, str] | None, out: Path) -> subprocess.Popen[bytes]:
+    """gdb stops process ``pid`` for ``seconds``: at once (``inside`` None), or when one of its threads releases a
+    mutex in the address range ``inside``, i.e. while it still holds it (as in scripts/repro_frozen_listener.sh:
+    libc's symbols only, so the freeze starts within a fraction of a second)."""
+    cmd = ["gdb", "-p", str(pid), "-batch", "-nx", "-ex", "set pagination off"]
+    if inside is not None:
+        lo, hi = inside
+        cmd[5:5] = ["-iex", "set auto-solib-add off"]
+        cmd += ["-ex", "sharedlibrary libc.so",
+                "-ex", f"break pthread_mutex_unlock if (unsigned long)$rdi >= {lo} && (unsigned long)$rdi < {hi}",
+                "-ex", "continue"]
+    # the wall time the freeze began at (the fake controller stamps frames with time.time() too)
+    cmd += ["-ex", "shell date +FROZEN_AT=%s.%N", "-ex", f"shell sleep {seconds}", "-ex", "delete", "-ex", "detach"]
+    return subprocess.Popen(cmd, stdout=out.open("wb"), stderr=subprocess.STDOUT)
+
+
+def _frozen_at(gdb_output: Path) -> float:
+    """The wall time (s) ``_freeze``'s gdb printed when the freeze began, NaN if it did not."""
+    for line in gdb_output.read_text(errors="replace").splitlines():
+        if line.startswith("FROZEN_AT="):
+            return float(line.split("=", 1)[1])
+    return math.nan
+
+
+def frozen(args: argparse.Namespace) -> int:
+    """The robot node frozen on a robot board: does the thruster layer still stop the jets, and does a stop from the
+    same host still come through? Robot 1's node stand-in (``publisher``, a process of its own, Fast DDS's default
+    transports) is frozen by gdb for ``--freeze`` s, alternately inside the interprocess mutex of the thruster layer's
+    shared-memory port (where a SIGSTOP, or a crash under a debugger, can land) and at a random point. During each
+    freeze this script publishes ``/formation/stop`` (default transports, this host) once the watchdog's zero frame is
+    in. Twice: the thruster layer with Fast DDS's default transports (a shared-memory port, as before 12-18), and with
+    the profile ``amphi thrusters`` writes (user data over UDP only)."""
+    import tempfile
+
+    from amphi_cli.orchestrator.dds import fastdds_profile
+
+    if subprocess.run(["which", "gdb"], capture_output=True).returncode != 0:
+        print("frozen: needs gdb", file=sys.stderr)
+        return 2
+    log_dir = Path(tempfile.mkdtemp(prefix="bench-thrusters-"))
+    before = log_dir / "default_profile.xml"
+    before.write_text(fastdds_profile())  # the run's profile without the UDP-only locator: Fast DDS's transports
+    info = machine_info()
+    configs = [("default transports (before)", {"FASTRTPS_DEFAULT_PROFILES_FILE": str(before)}),
+               ("amphi thrusters' profile", {})]
+    trials: list[dict[str, Any]] = []
+    ports: dict[str, int | None] = {}
+    alive = True
+    for config, thruster_env in configs:
+        ports[config], ok = _frozen_trials(args, log_dir / config.split()[0], thruster_env, config, trials)
+        alive = alive and ok
+    rows = []
+    for config, _ in configs:
+        for mode in ("in the port's mutex", "at a random point"):
+            t = [x for x in trials if x["config"] == config and x["mode"] == mode]
+            if not t:
+                rows.append({"config": config, "mode": mode + ": no shared-memory port to hold", "n": 0})
+                continue
+            w, p_, s_ = (np.array([x[k] for x in t]) for k in ("watchdog_ms", "publish_ms", "stop_ms"))
+            rows.append({"config": config, "mode": mode, "n": len(t), "watchdog_p50": np.median(w),
+                         "watchdog_max": w.max(), "publish_p50": np.median(p_), "publish_max": p_.max(),
+                         "stop_p50": np.median(s_), "stop_max": s_.max()})
+    cols = [("config", "thruster layer", ""), ("mode", "robot node frozen", ""), ("n", "n", ""),
+            ("watchdog_p50", "gdb started -> watchdog zero p50 [ms]", ".0f"), ("watchdog_max", "max", ".0f"),
+            ("publish_p50", "stop: publish() returned p50 [ms]", ".1f"), ("publish_max", "max", ".1f"),
+            ("stop_p50", "stop published -> DISARM p50 [ms]", ".1f"), ("stop_max", "max", ".1f")]
+    print(f"robot node stand-in frozen {args.freeze:g} s beside robot 1's thruster layer (watchdog "
+          f"{args.watchdog:g} s, period {PERIOD_S} s) on this host; the stop from this process during each freeze; "
+          f"the thruster layer's shared-memory user port: {ports}; every process alive after: {alive}; "
+          f"{machine_line(info)}")
+    print(format_table(rows, cols))
+    print("gdb stops the stand-in as it attaches (~0.1 s after it starts), so 'gdb started -> watchdog zero' is the "
+          "watchdog's timeout plus the attach")
+    print(f"command: python scripts/bench/bench_thrusters.py frozen --trials {args.trials} --freeze {args.freeze:g}")
+    extra = {"trials": trials, "alive": alive, "shm_ports": ports}
+    print(f"results: {write_results('bench_thrusters_frozen', rows, info, extra)}")
+    return 0
+
+
+def _frozen_trials(args: argparse.Namespace, log_dir: Path, thruster_env: dict[str, str], config: str,
+                   trials: list[dict[str, Any]]) -> tuple[int | None, bool]:
+    """``frozen``'s trials for one thruster layer configuration, appended to ``trials``: (the thruster layer's
+    shared-memory user port or None, whether every process was alive at the end)."""
+    import threading
+
+    log_dir.mkdir(parents=True, exist_ok=True)
+    rig = Rig([1], args.watchdog, log_dir, robot_nodes=False, thruster_env=thruster_env)
+    pub = subprocess.Popen([sys.executable, __file__, "publisher", "--id", "1"], env=rig.env,
+                           stdout=(log_dir / "publisher.log").open("wb"), stderr=subprocess.STDOUT)
+    fake = rig.fakes[1]
+    try:
+        rig.wait_matched()
+        if fake.wait_for(_live, 60.0, 0) is None:
+            raise RuntimeError(f"no thrust from the publisher's commands (see {log_dir})")
+        port = _user_shm_port(rig.procs[0].pid)
+        inside = None if port is None else _mapping(pub.pid, port)
+        for trial in range(2 * args.trials):
+            in_mutex = trial % 2 == 0
+            if in_mutex and inside is None:
+                continue
+            since = len(fake.snapshot())
+            started = time.time()
+            gdb = _freeze(pub.pid, args.freeze, inside if in_mutex else None, log_dir / f"gdb{trial}.txt")
+            zero = fake.wait_for(_watchdog_zero, args.freeze + 5.0, since)
+            returned: list[float] = []
+            t_pub = time.monotonic()
+
+            def send(out: list[float] = returned) -> None:
+                rig.stop(True)
+                out.append(time.monotonic())
+
+            sender = threading.Thread(target=send, daemon=True)
+            sender.start()  # in a thread: the publish itself may wait on the port's mutex
+            stopped = fake.wait_for(_stop_zero, args.freeze + 5.0, len(fake.snapshot()))
+            gdb.wait(timeout=args.freeze + 30.0)
+            sender.join(timeout=10.0)
+            trials.append({"config": config, "mode": "in the port's mutex" if in_mutex else "at a random point",
+                           "watchdog_ms": 1e3 * (zero.t_wall - started) if zero else math.inf,
+                           "publish_ms": 1e3 * (returned[0] - t_pub) if returned else math.inf,
+                           "stop_ms": 1e3 * (stopped.t_mono - t_pub) if stopped else math.inf,
+                           "frozen_at_s": _frozen_at(log_dir / f"gdb{trial}.txt") - started})
+            rig.stop(False)
+            if fake.wait_for(_live, 10.0) is None:
+                raise RuntimeError(f"no thrust after the resume (see {log_dir})")
+        alive = rig.procs[0].poll() is None and pub.poll() is None
+    finally:
+        if pub.poll() is None:
+            pub.send_signal(2)
+            try:
+                pub.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                pub.kill()
+        rig.close()
+    return port, alive
+
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -337,8 +526,15 @@ def main() -> int:
     r = sub.add_parser("reaction")
     r.add_argument("--trials", type=int, default=20)
     r.add_argument("--watchdog", type=float, default=0.25)
+    f = sub.add_parser("frozen")
+    f.add_argument("--trials", type=int, default=5, help="freezes of each kind")
+    f.add_argument("--freeze", type=float, default=2.0, help="seconds each freeze lasts")
+    f.add_argument("--watchdog", type=float, default=0.25)
+    c = sub.add_parser("publisher")
+    c.add_argument("--id", type=int, default=1)
     args = p.parse_args()
-    return {"allocation": allocation, "soak": soak, "reaction": reaction}[args.what](args)
+    return {"allocation": allocation, "soak": soak, "reaction": reaction, "frozen": frozen,
+            "publisher": publisher}[args.what](args)
 
 
 if __name__ == "__main__":

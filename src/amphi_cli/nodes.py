@@ -97,17 +97,24 @@ def _prepare_dir(path: Path) -> Path:
     return path.resolve()
 
 
-def _set_environment(args: argparse.Namespace, directory: Path, large_data: bool = False) -> None:
+def _set_environment(args: argparse.Namespace, directory: Path, large_data: bool = False,
+                     udp_user_data: bool = False) -> None:
     """This process is the node: the same ROS environment rules as the orchestrator's children (``large_data``: the
-    shared-memory transport of image sensing, the same in every process of such a run)."""
-    from amphi_cli.orchestrator.dds import fastdds_profile  # imported here: --help loads no rclpy
+    shared-memory transport of image sensing, the same in every process of such a run; ``udp_user_data``: no
+    shared-memory listening port, user data over UDP on 127.0.0.1 or, when other machines can reach this one, on
+    every interface). A profile file the caller set in FASTRTPS_DEFAULT_PROFILES_FILE is kept as it is."""
+    from amphi_cli.orchestrator.dds import (  # imported here: --help loads no rclpy
+        fastdds_profile,
+        udp_user_data_address,
+    )
 
     if args.domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(args.domain_id)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range
     if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
         profile = directory / "fastdds_profile.xml"
-        profile.write_text(fastdds_profile(large_data))
+        address = udp_user_data_address(args.discovery_range, os.environ) if udp_user_data else None
+        profile.write_text(fastdds_profile(large_data, udp_user_data=address))
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
 
 

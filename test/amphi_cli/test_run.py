@@ -399,6 +399,23 @@ def test_one_host_needs_localhost_discovery_and_no_static_peers() -> None:
     assert not one_host("LOCALHOST", {"ROS_STATIC_PEERS": "10.0.0.2;10.0.0.3"})
 
 
+def test_udp_user_data_is_on_loopback_on_one_host_else_on_every_interface() -> None:
+    from xml.etree import ElementTree
+
+    from amphi_cli.orchestrator.dds import EVERY_INTERFACE, LOOPBACK, fastdds_profile, udp_user_data_address
+
+    assert udp_user_data_address("LOCALHOST", {}) == LOOPBACK
+    assert udp_user_data_address("LOCALHOST", {"ROS_STATIC_PEERS": "192.168.50.11"}) == EVERY_INTERFACE
+    assert udp_user_data_address("SUBNET", {}) == EVERY_INTERFACE
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    for address in (LOOPBACK, EVERY_INTERFACE):  # one UDP locator; without an address Fast DDS takes every interface
+        root = ElementTree.fromstring(fastdds_profile(udp_user_data=address))
+        locators = root.findall(".//f:rtps/f:defaultUnicastLocatorList/f:locator/f:udpv4", ns)
+        assert len(locators) == 1, address
+        assert [a.text for a in locators[0].findall("f:address", ns)] == ([address] if address else [])
+    assert "defaultUnicastLocatorList" not in fastdds_profile() + fastdds_profile(large_data=True)
+
+
 def test_pick_domain_id_skips_domains_in_use() -> None:
     busy = {5, 6, 7}
     assert orchestrator.pick_domain_id(lambda d: d in busy, start=4) == 8

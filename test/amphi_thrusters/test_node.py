@@ -19,6 +19,7 @@ from std_msgs.msg import Header
 
 from amphi_cli.common import stop_processes
 from amphi_cli.orchestrator.dds import pick_domain_id
+from amphi_cli.orchestrator.shm import dds_receive_threads, shm_listening_ports
 from amphi_msgs_py import qos, topics
 from amphi_msgs_py.convert import ns_to_stamp, stop_msg
 from amphi_thrusters import protocol
@@ -40,6 +41,7 @@ def test_thruster_node_on_a_pty(tmp_path: Path) -> None:
     domain = pick_domain_id()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain),
                PYTHONPATH=str(REPO / "src"))
+    env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)  # amphi thrusters' own profile
     amphi = [sys.executable, "-m", "amphi_cli.main"]
     context = rclpy.context.Context()
     rclpy.init(args=[], context=context, domain_id=domain)
@@ -81,6 +83,10 @@ def test_thruster_node_on_a_pty(tmp_path: Path) -> None:
                 executor.spin_once(timeout_sec=0.05)
             assert drive(10.0, lambda: any(live(r.frame) for r in fake.snapshot())), "no thrust"
             assert fake.armed and any(fake.output)
+            # its own profile leaves it no shared-memory listening port: a robot node frozen inside such a port's
+            # mutex held up every stop sent from this host (docs/reliability.md, `bench_thrusters.py frozen`)
+            threads = dds_receive_threads(procs[0].pid)
+            assert any(t.startswith("dds.udp.") for t in threads) and not shm_listening_ports(procs[0].pid), threads
             # the watchdog: commands stop, the jets go to zero (flag set) although nothing else happened
             w = fake.wait_for(zero, 2.0)
             assert w is not None and w.frame.flags & protocol.FLAG_WATCHDOG

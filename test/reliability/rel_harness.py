@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 from amphi_cli.common import process_running, stop_processes
+from amphi_cli.orchestrator.shm import dds_receive_threads as dds_receive_threads  # re-exported for the tests
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config"
@@ -339,16 +340,3 @@ def fastdds_files_of(pids: Sequence[int]) -> list[str]:
 
     owned = orchestrator.shm_owned_by(pids)
     return sorted(set().union(*owned.values())) if owned else []
-
-
-def dds_receive_threads(pid: int) -> list[str]:
-    """The names of this process's Fast DDS receive threads, one per listening port: ``dds.udp.<port>`` and
-    ``dds.shm.<port>`` (the shared-memory watchdog ``dds.shm.wdog`` listens on no port)."""
-    names = []
-    for comm in Path(f"/proc/{pid}/task").glob("*/comm"):
-        with suppress(OSError):
-            name = comm.read_text().strip()
-            kind, _, port = name.rpartition(".")
-            if kind in ("dds.udp", "dds.shm") and port.isdigit():
-                names.append(name)
-    return sorted(names)

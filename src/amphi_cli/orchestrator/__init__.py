@@ -64,9 +64,11 @@ from amphi_cli.orchestrator.session import (
 )
 from amphi_cli.orchestrator.shm import (
     SHM_DIR,
+    dds_receive_threads,
     remove_stale_shm,
     shm_base,
     shm_files_of,
+    shm_listening_ports,
     shm_lock_holders,
     shm_owned_by,
     stale_shm,
@@ -100,6 +102,7 @@ __all__ = [
     "RunOutcome",
     "RunPlan",
     "Supervisor",
+    "dds_receive_threads",
     "default_run_dir",
     "describe_status",
     "domain_in_use",
@@ -117,6 +120,7 @@ __all__ = [
     "run",
     "shm_base",
     "shm_files_of",
+    "shm_listening_ports",
     "shm_lock_holders",
     "shm_owned_by",
     "stale_shm",

@@ -79,31 +79,43 @@ LARGE_DATA_RTPS_XML = """\
 
 
 # A frozen process and shared memory (docs/reliability.md "A frozen robot and shared memory"): Fast DDS guards each
-# shared-memory listening port with an interprocess mutex, and a process stopped while one of its threads holds its
-# own port's mutex (the listener between wake-up and the next wait) blocks every writer to that port until it runs
-# again: a SIGSTOPped robot then froze the realtime sim's clock (`scripts/repro_frozen_listener.sh`). Announcing only a
-# UDP locator on 127.0.0.1 for user data leaves no shared-memory listening port (discovery is UDP already under
-# LOCALHOST). It costs lockstep ~4 % (8.57x against 8.96x, results/bench_ab_loopback_udp.json), where a frozen robot
-# stops the clock by design, so only realtime runs take it; image runs need the 32 MB segment.
-LOOPBACK_USER_DATA_XML = """\
+# shared-memory listening port with an interprocess mutex, and a process stopped while one of its threads holds a
+# port's mutex (the port's listener between wake-up and the next wait, or a writer inside its push) blocks every
+# writer to that port until it runs again: a SIGSTOPped robot then froze the realtime sim's clock
+# (`scripts/repro_frozen_listener.sh`), and a robot node frozen beside its thruster layer held a stop from the same
+# host for ~3 s (`scripts/bench/bench_thrusters.py frozen`). A participant that announces only UDP locators for user
+# data has no shared-memory listening port (discovery is UDP already under LOCALHOST). It costs lockstep ~4 % (8.57x
+# against 8.96x, results/bench_ab_loopback_udp.json), where a frozen robot stops the clock by design, so only
+# realtime runs and the thruster layer take it; image runs need the 32 MB segment.
+UDP_USER_DATA_XML = """\
       <defaultUnicastLocatorList>
-        <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        <locator><udpv4>{address}</udpv4></locator>
       </defaultUnicastLocatorList>
 """
+LOOPBACK = "127.0.0.1"
+EVERY_INTERFACE = ""  # a UDP locator without an address: Fast DDS announces every local interface's address
 
 
-def fastdds_profile(large_data: bool = False, loopback_user_data: bool = False) -> str:
+def fastdds_profile(large_data: bool = False, udp_user_data: str | None = None) -> str:
     """The participant profile of a run's processes: FASTDDS_PROFILE_XML, with a 32 MB shared-memory transport
-    when the run moves camera images (``large_data``), else, with ``loopback_user_data`` (every participant on this
-    host), user data over UDP on 127.0.0.1 and no shared-memory listening port."""
+    when the run moves camera images (``large_data``), else, with ``udp_user_data``, user data over UDP only and no
+    shared-memory listening port: on 127.0.0.1 (``LOOPBACK``, every participant on this host) or on every interface
+    (``EVERY_INTERFACE``)."""
     if large_data:
         xml = FASTDDS_PROFILE_XML.replace('<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n',
                                           '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
                                           + LARGE_DATA_TRANSPORTS_XML)
         return xml.replace("    <rtps>\n", "    <rtps>\n" + LARGE_DATA_RTPS_XML)
-    if loopback_user_data:
-        return FASTDDS_PROFILE_XML.replace("    <rtps>\n", "    <rtps>\n" + LOOPBACK_USER_DATA_XML)
+    if udp_user_data is not None:
+        address = f"<address>{udp_user_data}</address>" if udp_user_data else ""
+        return FASTDDS_PROFILE_XML.replace("    <rtps>\n", "    <rtps>\n" + UDP_USER_DATA_XML.format(address=address))
     return FASTDDS_PROFILE_XML
+
+
+def udp_user_data_address(discovery_range: str, env: Mapping[str, str]) -> str:
+    """Where a participant that takes user data over UDP only listens: 127.0.0.1 when every participant it can reach
+    is on this host (``one_host``), else every interface (other machines send to it)."""
+    return LOOPBACK if one_host(discovery_range, env) else EVERY_INTERFACE
 
 
 def one_host(discovery_range: str, env: Mapping[str, str]) -> bool:

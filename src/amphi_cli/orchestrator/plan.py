@@ -23,6 +23,7 @@ from amphi_cli.orchestrator.dds import (
     DISCOVERY_RANGES,
     DOMAIN_MAX,
     DOMAIN_MIN,
+    LOOPBACK,
     fastdds_profile,
     one_host,
     pick_domain_id,
@@ -349,8 +350,9 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
     profile: Path | None = None
     if not env0.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
         profile = run_dir / "fastdds_profile.xml"
-        profile.write_text(fastdds_profile(large_data=sc.sensing.spec.images, loopback_user_data=(
-            opts.mode == "realtime" and one_host(opts.discovery_range, env0))))
+        loopback = opts.mode == "realtime" and one_host(opts.discovery_range, env0)
+        profile.write_text(fastdds_profile(large_data=sc.sensing.spec.images,
+                                           udp_user_data=LOOPBACK if loopback else None))
     domain = opts.domain_id if opts.domain_id is not None else pick_domain_id()
     roster_file = run_dir / ROSTER_FILE if use_roster() else None
     children = _plan_children(opts, sc, run_dir, scenario_file, python, roster_file)

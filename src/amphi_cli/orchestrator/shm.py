@@ -196,6 +196,27 @@ def remove_dead_shm(min_age_s: float = DEAD_MIN_AGE_S) -> list[str]:
     return removed
 
 
+def dds_receive_threads(pid: int) -> list[str]:
+    """The names of process ``pid``'s Fast DDS receive threads, one per listening port: ``dds.udp.<port>`` and
+    ``dds.shm.<port>`` (the shared-memory watchdog ``dds.shm.wdog`` listens on no port); sorted, [] if it is gone."""
+    names = []
+    for comm in Path(f"/proc/{pid}/task").glob("*/comm"):
+        try:
+            name = comm.read_text().strip()
+        except OSError:  # the thread ended
+            continue
+        kind, _, port = name.rpartition(".")
+        if kind in ("dds.udp", "dds.shm") and port.isdigit():
+            names.append(name)
+    return sorted(names)
+
+
+def shm_listening_ports(pid: int) -> list[int]:
+    """The Fast DDS shared-memory ports process ``pid`` listens on (its user-data port; 7000-7399 are the
+    ``ros_discovery_info`` readers' flow ports, docs/reliability.md "A frozen robot and shared memory")."""
+    return sorted(int(name.rpartition(".")[2]) for name in dds_receive_threads(pid) if name.startswith("dds.shm."))
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
