@@ -380,15 +380,26 @@ LOOPBACK_LOCATOR = "<locator><udpv4><address>127.0.0.1</address></udpv4></locato
     ("paper_fig8.yaml", "realtime", {}, True),  # one host: no shared-memory port a frozen robot could hold
     ("paper_fig8.yaml", "lockstep", {}, False),  # a frozen robot stops the clock anyway: shared memory's speed
     ("paper_fig8.yaml", "realtime", {"ROS_STATIC_PEERS": "192.168.50.11"}, False),  # other machines take part
-    ("images_triangle.yaml", "realtime", {}, False),  # images need the 32 MB shared-memory segment
+    ("images_triangle.yaml", "realtime", {}, True),  # the image readers alone keep shared memory (below)
+    ("images_triangle.yaml", "lockstep", {}, False),
 ])
 def test_prepare_puts_realtime_user_data_on_loopback_udp_on_one_host(tmp_path: Path, scenario: str, mode: str,
                                                                     env: dict[str, str], loopback: bool) -> None:
     opts = orchestrator.RunOptions(str(CONFIG / scenario), mode=mode, domain_id=5, run_dir=str(tmp_path / "r"))
-    xml = orchestrator.prepare(opts, base_env=env).profile_file.read_text()  # type: ignore[union-attr]
+    plan = orchestrator.prepare(opts, base_env=env)
+    xml = plan.profile_file.read_text()  # type: ignore[union-attr]
+    images = scenario.startswith("images")
     assert (LOOPBACK_LOCATOR in xml) == loopback and ("<defaultUnicastLocatorList>" in xml) == loopback
-    assert ("<segment_size>33554432</segment_size>" in xml) == scenario.startswith("images")
+    assert ("<segment_size>33554432</segment_size>" in xml) == images  # the sim sends images from a 32 MB segment
     assert "<leaseDuration>" in xml
+    # in a realtime image run the perception nodes, which read the images, get a profile with a shared-memory port
+    own = {c.name: c.env.get("FASTRTPS_DEFAULT_PROFILES_FILE") for c in plan.children}
+    readers = {name for name in own if name.startswith("perception")}
+    assert len(readers) == (3 if images else 0)
+    assert {name for name, f in own.items() if f} == (readers if images and loopback else set())
+    for name in readers & {name for name, f in own.items() if f}:
+        reader_xml = Path(own[name]).read_text()  # type: ignore[arg-type]
+        assert "<segment_size>33554432</segment_size>" in reader_xml and "<defaultUnicastLocatorList>" not in reader_xml
 
 
 def test_one_host_needs_localhost_discovery_and_no_static_peers() -> None:

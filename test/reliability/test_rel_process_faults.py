@@ -5,6 +5,7 @@
 * A robot that keeps dying -> the run fails after ``--max-restarts``, naming it.
 * SIGKILL of the sim -> the run stops with a clear message; the bag being recorded is closed and readable.
 * SIGSTOP/SIGCONT of a robot for 2 s (realtime) -> the sim holds and counts its commands; the run recovers.
+* A realtime image run: only the perception nodes (the image readers) listen on shared memory.
 * SIGTERM to the orchestrator while a robot is being restarted -> exit within 5 s, no process, no /dev/shm file left.
 """
 
@@ -198,6 +199,26 @@ def test_sigstop_robot_2_s_realtime_holds_commands_then_recovers(tmp_path: Path,
     assert back is not None and err[-1] < FINAL_M, err[-5:]
     record_property("held_commands_robot2", held["2"])
     record_property("back_under_tolerance_after_stop_s", round(back - t_stop, 2))
+
+
+@pytest.mark.timeout(150)
+def test_realtime_image_run_only_the_perception_nodes_listen_on_shared_memory(tmp_path: Path) -> None:
+    # the image readers need shared memory (a burst of images over UDP fragments took seconds to repair); every other
+    # node listens on UDP only, so a frozen robot or sim holds no port another node writes to (docs/reliability.md)
+    sc_file = scenario_file(tmp_path, "images_triangle.yaml", {"duration": 1.0})
+    # factor 0.05: this machine renders images_triangle's frames ~30 times slower than real time (docs/ros_protocol.md)
+    with AmphiRun(tmp_path, sc_file, "--mode", "realtime", "--realtime-factor", "0.05", "--allow-no-formation") as run:
+        run.wait_ready()
+        threads = {name: dds_receive_threads(pid) for name, pid in run.pids().items()}
+        assert all(any(t.startswith("dds.udp.") for t in ts) for ts in threads.values()), threads  # read them
+        shm = {name for name, ts in threads.items() if any(t.startswith("dds.shm.") for t in ts)}
+        assert shm == {"perception1", "perception2", "perception3"}, threads
+        rc = run.wait_exit(120)
+        assert rc == 0, run.failure(f"exit {rc}")
+    summary = json.loads(run.json_path.read_text())
+    # the images reached the perception nodes and their clouds the robots: every edge fired, nothing was rejected
+    assert all(e["events"] > 0 for e in summary["edges"]), summary["edges"]
+    assert summary["extra"]["rejected_inputs"] == {}, summary["extra"]
 
 
 @pytest.mark.timeout(90)

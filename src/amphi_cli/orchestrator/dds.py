@@ -86,7 +86,8 @@ LARGE_DATA_RTPS_XML = """\
 # host for ~3 s (`scripts/bench/bench_thrusters.py frozen`). A participant that announces only UDP locators for user
 # data has no shared-memory listening port (discovery is UDP already under LOCALHOST). It costs lockstep ~4 % (8.57x
 # against 8.96x, results/bench_ab_loopback_udp.json), where a frozen robot stops the clock by design, so only
-# realtime runs and the thruster layer take it; image runs need the 32 MB segment.
+# realtime runs and the thruster layer take it; in a realtime image run the perception nodes, which read the images,
+# keep their shared-memory port.
 UDP_USER_DATA_XML = """\
       <defaultUnicastLocatorList>
         <locator><udpv4>{address}</udpv4></locator>
@@ -98,18 +99,19 @@ EVERY_INTERFACE = ""  # a UDP locator without an address: Fast DDS announces eve
 
 def fastdds_profile(large_data: bool = False, udp_user_data: str | None = None) -> str:
     """The participant profile of a run's processes: FASTDDS_PROFILE_XML, with a 32 MB shared-memory transport
-    when the run moves camera images (``large_data``), else, with ``udp_user_data``, user data over UDP only and no
+    when the process sends camera images (``large_data``), and with ``udp_user_data`` user data over UDP only, so no
     shared-memory listening port: on 127.0.0.1 (``LOOPBACK``, every participant on this host) or on every interface
-    (``EVERY_INTERFACE``)."""
+    (``EVERY_INTERFACE``). Both together: a sender of images that receives nothing over shared memory."""
+    xml = FASTDDS_PROFILE_XML
     if large_data:
-        xml = FASTDDS_PROFILE_XML.replace('<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n',
-                                          '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
-                                          + LARGE_DATA_TRANSPORTS_XML)
-        return xml.replace("    <rtps>\n", "    <rtps>\n" + LARGE_DATA_RTPS_XML)
+        xml = xml.replace('<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n',
+                          '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+                          + LARGE_DATA_TRANSPORTS_XML)
+        xml = xml.replace("    <rtps>\n", "    <rtps>\n" + LARGE_DATA_RTPS_XML)
     if udp_user_data is not None:
         address = f"<address>{udp_user_data}</address>" if udp_user_data else ""
-        return FASTDDS_PROFILE_XML.replace("    <rtps>\n", "    <rtps>\n" + UDP_USER_DATA_XML.format(address=address))
-    return FASTDDS_PROFILE_XML
+        xml = xml.replace("    <rtps>\n", "    <rtps>\n" + UDP_USER_DATA_XML.format(address=address))
+    return xml
 
 
 def udp_user_data_address(discovery_range: str, env: Mapping[str, str]) -> str:

@@ -80,6 +80,7 @@ class ChildSpec:
     argv: list[str]
     log: Path
     more_nodes: list[str] = field(default_factory=list)  # fleet mode: the other nodes this process hosts
+    env: dict[str, str] = field(default_factory=dict)  # this process's own values over the run's environment
 
 
 @dataclass
@@ -127,8 +128,8 @@ def robot_children(robots: Sequence[tuple[int, Path]], per_process: int, python:
     return out
 
 
-def perception_children(sc: Scenario, opts: RunOptions, run_dir: Path, scenario_file: Path,
-                        python: str, roster_file: Path | None = None) -> list[ChildSpec]:
+def perception_children(sc: Scenario, opts: RunOptions, run_dir: Path, scenario_file: Path, python: str,
+                        roster_file: Path | None = None, env: dict[str, str] | None = None) -> list[ChildSpec]:
     """Image sensing: one ``amphi_ros.perception_node`` process per controlled robot, reading its rigs' calibration
     from camera_info YAML files written here (``calibration/robot{i}/stereo{k}_{left,right}.yaml``: the sim's rigs,
     in the format ROS camera calibration writes); with a roster it admits what the orchestrator pins, the start
@@ -150,7 +151,8 @@ def perception_children(sc: Scenario, opts: RunOptions, run_dir: Path, scenario_
                                                    cal_dir), **pins})
         out.append(ChildSpec(name, topics.perception_node(rid),
                              [python, "-m", "amphi_ros.perception_node", "--ros-args", "--params-file", str(params),
-                              "-r", f"__ns:={topics.robot_namespace(rid)}"], run_dir / "logs" / f"{name}.log"))
+                              "-r", f"__ns:={topics.robot_namespace(rid)}"], run_dir / "logs" / f"{name}.log",
+                             env=dict(env or {})))
     return out
 
 
@@ -283,10 +285,10 @@ def use_roster() -> bool:
     return identity.available()
 
 
-def _plan_children(opts: RunOptions, sc: Scenario, run_dir: Path, scenario_file: Path,
-                   python: str, roster_file: Path | None = None) -> list[ChildSpec]:
-    """Write every node's params file; the children in start order: sim, robots, perception (image sensing),
-    recorder."""
+def _plan_children(opts: RunOptions, sc: Scenario, run_dir: Path, scenario_file: Path, python: str,
+                   roster_file: Path | None = None, readers_env: dict[str, str] | None = None) -> list[ChildSpec]:
+    """Write every node's params file; the children in start order: sim, robots, perception (image sensing, with
+    ``readers_env`` over the run's environment), recorder."""
     sim_params = write_params(run_dir / "params" / "sim.yaml", topics.sim_node(),
                               {**node_params(scenario_file, None, opts.mode, run_dir, opts.realtime_factor),
                                **_wait_params(opts, roster_file)})
@@ -324,7 +326,7 @@ def _plan_children(opts: RunOptions, sc: Scenario, run_dir: Path, scenario_file:
         children.append(ChildSpec(LIVE_CHILD, topics.live_node(), bridge_command(python, str(params)),
                                   run_dir / "logs" / f"{LIVE_CHILD}.log"))
     if images:
-        children += perception_children(sc, opts, run_dir, scenario_file, python, roster_file)
+        children += perception_children(sc, opts, run_dir, scenario_file, python, roster_file, readers_env)
     if opts.record is not None:  # last, so the sequential stop ends it last and it sees every message
         # the bag's clock is the run's: sim time, or the system clock in realtime at 1x (the diagnostics before the
         # first /clock would be stamped 0 otherwise: "Start 1970-01-01, Duration 1.8e9 s")
@@ -348,13 +350,18 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
     run_dir = _make_run_dir(opts, sc)
     scenario_file = write_scenario(sc, run_dir / "scenario.yaml", opts.allow_gamma_above_bound)
     profile: Path | None = None
+    images = sc.sensing.spec.images
+    readers_env: dict[str, str] = {}  # the perception nodes' own profile
     if not env0.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
         profile = run_dir / "fastdds_profile.xml"
         loopback = opts.mode == "realtime" and one_host(opts.discovery_range, env0)
-        profile.write_text(fastdds_profile(large_data=sc.sensing.spec.images,
-                                           udp_user_data=LOOPBACK if loopback else None))
+        profile.write_text(fastdds_profile(large_data=images, udp_user_data=LOOPBACK if loopback else None))
+        if images and loopback:  # only the image readers listen on shared memory (docs/reliability.md)
+            readers = run_dir / "fastdds_profile_images.xml"
+            readers.write_text(fastdds_profile(large_data=True))
+            readers_env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(readers)
     domain = opts.domain_id if opts.domain_id is not None else pick_domain_id()
     roster_file = run_dir / ROSTER_FILE if use_roster() else None
-    children = _plan_children(opts, sc, run_dir, scenario_file, python, roster_file)
+    children = _plan_children(opts, sc, run_dir, scenario_file, python, roster_file, readers_env)
     env = ros_environment(env0, domain, opts.discovery_range, profile, run_dir / "logs" / "ros")
     return RunPlan(sc, opts.mode, run_dir, scenario_file, profile, domain, children, env, roster_file)

@@ -103,7 +103,8 @@ class Supervisor:
             log.write(f"# amphi run: {header}\n".encode())
             log.flush()
             proc = subprocess.Popen(spec.argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                    env=self.env, cwd=self.cwd, start_new_session=True, preexec_fn=_die_with_parent)
+                                    env={**self.env, **spec.env}, cwd=self.cwd, start_new_session=True,
+                                    preexec_fn=_die_with_parent)
         child = Child(spec, proc, time.monotonic())
         self.children.append(child)
         return child
