@@ -365,9 +365,9 @@ def publisher(args: argparse.Namespace) -> int:
 
 def _user_shm_port(pid: int) -> int | None:
     """The user-data shared-memory port process ``pid`` listens on, or None."""
-    from amphi_cli.orchestrator.shm import shm_listening_ports
+    from amphi_cli.orchestrator.shm import FLOW_PORTS, shm_listening_ports
 
-    return next((port for port in shm_listening_ports(pid) if not 7000 <= port < 7400), None)
+    return next((port for port in shm_listening_ports(pid) if port not in FLOW_PORTS), None)
 
 
 def _mapping(pid: int, port: int) -> tuple[str, str] | None:

@@ -83,7 +83,7 @@ LARGE_DATA_RTPS_XML = """\
 # port's mutex (the port's listener between wake-up and the next wait, or a writer inside its push) blocks every
 # writer to that port until it runs again: a SIGSTOPped robot then froze the realtime sim's clock
 # (`scripts/repro_frozen_listener.sh`), and a robot node frozen beside its thruster layer held a stop from the same
-# host for ~3 s (`scripts/bench/bench_thrusters.py frozen`). A participant that announces only UDP locators for user
+# host for 3-4 s (`scripts/bench/bench_thrusters.py frozen`). A participant that announces only UDP locators for user
 # data has no shared-memory listening port (discovery is UDP already under LOCALHOST). It costs lockstep ~4 % (8.57x
 # against 8.96x, results/bench_ab_loopback_udp.json), where a frozen robot stops the clock by design, so only
 # realtime runs and the thruster layer take it; in a realtime image run the perception nodes, which read the images,

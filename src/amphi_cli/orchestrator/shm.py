@@ -17,6 +17,8 @@ from pathlib import Path
 
 SHM_DIR = Path("/dev/shm")
 FASTDDS_SHM_PREFIX = "fastrtps_"
+FLOW_PORTS = range(7000, 7400)
+"""The ports of unique network flows (rmw_fastrtps' ``ros_discovery_info`` reader: Fast DDS's port base - 400)."""
 DEAD_MIN_AGE_S = 10.0  # a Fast DDS object younger than this may belong to a participant being created right now
 
 
@@ -212,8 +214,8 @@ def dds_receive_threads(pid: int) -> list[str]:
 
 
 def shm_listening_ports(pid: int) -> list[int]:
-    """The Fast DDS shared-memory ports process ``pid`` listens on (its user-data port; 7000-7399 are the
-    ``ros_discovery_info`` readers' flow ports, docs/reliability.md "A frozen robot and shared memory")."""
+    """The Fast DDS shared-memory ports process ``pid`` listens on: its user-data port and, in ``FLOW_PORTS``, its
+    ``ros_discovery_info`` reader's (docs/reliability.md "A frozen robot and shared memory")."""
     return sorted(int(name.rpartition(".")[2]) for name in dds_receive_threads(pid) if name.startswith("dds.shm."))
 
 
