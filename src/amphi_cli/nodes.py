@@ -98,13 +98,14 @@ def _prepare_dir(path: Path) -> Path:
 
 
 def _set_environment(args: argparse.Namespace, directory: Path, large_data: bool = False,
-                     udp_user_data: bool = False) -> None:
+                     image_reader: bool = False) -> None:
     """This process is the node: the same ROS environment rules as the orchestrator's children (``large_data``: the
-    shared-memory transport of image sensing, the same in every process of such a run; ``udp_user_data``: no
-    shared-memory listening port, user data over UDP on 127.0.0.1 or, when other machines can reach this one, on
-    every interface). A profile file the caller set in FASTRTPS_DEFAULT_PROFILES_FILE is kept as it is."""
+    32 MB shared-memory transport of image sensing; in realtime user data over UDP only, on 127.0.0.1 or, when other
+    machines can reach this one, on every interface, unless the node reads images, ``image_reader``). A profile file
+    the caller set in FASTRTPS_DEFAULT_PROFILES_FILE is kept as it is."""
     from amphi_cli.orchestrator.dds import (  # imported here: --help loads no rclpy
         fastdds_profile,
+        udp_user_data,
         udp_user_data_address,
     )
 
@@ -113,7 +114,8 @@ def _set_environment(args: argparse.Namespace, directory: Path, large_data: bool
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.discovery_range
     if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
         profile = directory / "fastdds_profile.xml"
-        address = udp_user_data_address(args.discovery_range, os.environ) if udp_user_data else None
+        udp = udp_user_data(args.mode) and not image_reader
+        address = udp_user_data_address(args.discovery_range, os.environ) if udp else None
         profile.write_text(fastdds_profile(large_data, udp_user_data=address))
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
 

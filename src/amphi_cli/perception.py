@@ -99,7 +99,7 @@ def _run_node(args: argparse.Namespace, sc: Scenario) -> int:
         params = write_params(directory / "params" / f"perception{rid}.yaml", ANY_NODE,
                               perception_params(scenario_file, rid, args.mode, directory, args.realtime_factor,
                                                 args.calibration))
-        _set_environment(args, directory, large_data=True)
+        _set_environment(args, directory, large_data=True, image_reader=True)
         print(f"amphi perception: robot {rid} of {sc.name} ({args.mode}), parameters {params}", file=sys.stderr)
         from amphi_ros.perception_node import main as perception_main
 

@@ -84,14 +84,17 @@ class _Ros:
     """A node of its own in the given domain, with the latched start/stop publishers and the /diagnostics view."""
 
     def __init__(self, domain_id: int | None, discovery_range: str) -> None:
-        from amphi_cli.orchestrator.dds import FASTDDS_PROFILE_XML  # imported here, as rclpy: --help loads neither
+        # imported here, as rclpy: --help loads neither
+        from amphi_cli.orchestrator.dds import fastdds_profile, udp_user_data_address
 
         if domain_id is not None and not 0 <= domain_id <= DOMAIN_MAX:
             raise CliError(f"--domain-id: expected 0..{DOMAIN_MAX}, got {domain_id}")
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
         if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):  # the fleet's fast discovery profile
             profile = Path(tempfile.mkdtemp(prefix="amphi-")) / "fastdds_profile.xml"
-            profile.write_text(FASTDDS_PROFILE_XML)
+            # user data over UDP only: every node's /diagnostics comes to this tool, and a tool stopped (Ctrl-Z)
+            # inside its shared-memory port's mutex would block their publishes (docs/reliability.md)
+            profile.write_text(fastdds_profile(udp_user_data=udp_user_data_address(discovery_range, os.environ)))
             os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray

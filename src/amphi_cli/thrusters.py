@@ -64,9 +64,9 @@ def run_thrusters(args: argparse.Namespace) -> int:
         params = write_params(directory / "params" / f"thrusters{rid}.yaml", ANY_NODE, {
             "scenario_file": str(scenario_file), "robot_id": rid, "port": args.port, "baudrate": args.baud,
             "arm": bool(args.arm), "period_s": float(args.period), "watchdog_s": float(args.watchdog)})
-        # no shared-memory port: a robot node frozen inside its mutex would hold up the stops sent from this host
-        # (docs/reliability.md "A frozen robot and shared memory")
-        _set_environment(args, directory, udp_user_data=True)
+        # realtime (its default mode): no shared-memory port, so a robot node frozen inside its mutex cannot hold up
+        # the stops sent from this host (docs/reliability.md "A frozen robot and shared memory")
+        _set_environment(args, directory)
         print(f"amphi thrusters: robot {rid} of {sc.name} on {args.port}, "
               f"{'ARMED' if args.arm else 'disarmed (no --arm)'}", file=sys.stderr)
         from amphi_thrusters.node import main as thrusters_main

@@ -374,32 +374,58 @@ def test_prepare_keeps_a_users_dds_profile_and_refuses_a_used_run_dir(tmp_path: 
 
 
 LOOPBACK_LOCATOR = "<locator><udpv4><address>127.0.0.1</address></udpv4></locator>"
+EVERY_INTERFACE_LOCATOR = "<locator><udpv4></udpv4></locator>"  # Fast DDS: every interface's address
 
 
-@pytest.mark.parametrize(("scenario", "mode", "env", "loopback"), [
-    ("paper_fig8.yaml", "realtime", {}, True),  # one host: no shared-memory port a frozen robot could hold
-    ("paper_fig8.yaml", "lockstep", {}, False),  # a frozen robot stops the clock anyway: shared memory's speed
-    ("paper_fig8.yaml", "realtime", {"ROS_STATIC_PEERS": "192.168.50.11"}, False),  # other machines take part
-    ("images_triangle.yaml", "realtime", {}, True),  # the image readers alone keep shared memory (below)
-    ("images_triangle.yaml", "lockstep", {}, False),
+@pytest.mark.parametrize(("scenario", "mode", "env", "locator"), [
+    ("paper_fig8.yaml", "realtime", {}, LOOPBACK_LOCATOR),  # one host: no shared-memory port a frozen robot could hold
+    ("paper_fig8.yaml", "lockstep", {}, None),  # a frozen robot stops the clock anyway: shared memory's speed
+    # other machines take part: UDP on every interface, which they can reach
+    ("paper_fig8.yaml", "realtime", {"ROS_STATIC_PEERS": "192.168.50.11"}, EVERY_INTERFACE_LOCATOR),
+    ("images_triangle.yaml", "realtime", {}, LOOPBACK_LOCATOR),  # the image readers alone keep shared memory (below)
+    ("images_triangle.yaml", "lockstep", {}, None),
 ])
-def test_prepare_puts_realtime_user_data_on_loopback_udp_on_one_host(tmp_path: Path, scenario: str, mode: str,
-                                                                    env: dict[str, str], loopback: bool) -> None:
+def test_prepare_puts_realtime_user_data_on_udp_only(tmp_path: Path, scenario: str, mode: str, env: dict[str, str],
+                                                     locator: str | None) -> None:
     opts = orchestrator.RunOptions(str(CONFIG / scenario), mode=mode, domain_id=5, run_dir=str(tmp_path / "r"))
     plan = orchestrator.prepare(opts, base_env=env)
     xml = plan.profile_file.read_text()  # type: ignore[union-attr]
     images = scenario.startswith("images")
-    assert (LOOPBACK_LOCATOR in xml) == loopback and ("<defaultUnicastLocatorList>" in xml) == loopback
+    assert ("<defaultUnicastLocatorList>" in xml) == (locator is not None)
+    assert locator is None or locator in xml
     assert ("<segment_size>33554432</segment_size>" in xml) == images  # the sim sends images from a 32 MB segment
     assert "<leaseDuration>" in xml
     # in a realtime image run the perception nodes, which read the images, get a profile with a shared-memory port
     own = {c.name: c.env.get("FASTRTPS_DEFAULT_PROFILES_FILE") for c in plan.children}
     readers = {name for name in own if name.startswith("perception")}
     assert len(readers) == (3 if images else 0)
-    assert {name for name, f in own.items() if f} == (readers if images and loopback else set())
+    assert {name for name, f in own.items() if f} == (readers if images and locator else set())
     for name in readers & {name for name, f in own.items() if f}:
         reader_xml = Path(own[name]).read_text()  # type: ignore[arg-type]
         assert "<segment_size>33554432</segment_size>" in reader_xml and "<defaultUnicastLocatorList>" not in reader_xml
+
+
+@pytest.mark.parametrize(("mode", "peers", "reader", "locator"), [
+    ("realtime", "", False, LOOPBACK_LOCATOR),  # `amphi robot`, `amphi sim`, `amphi thrusters` on one host
+    ("realtime", "10.0.0.2", False, EVERY_INTERFACE_LOCATOR),  # on a robot of a fleet: the others reach it
+    ("lockstep", "", False, None),
+    ("realtime", "", True, None),  # `amphi perception`: it reads images over shared memory
+])
+def test_hand_started_nodes_take_the_runs_transport_rule(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, mode: str,
+                                                         peers: str, reader: bool, locator: str | None) -> None:
+    import argparse
+
+    from amphi_cli.nodes import _set_environment
+
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
+    monkeypatch.setenv("ROS_STATIC_PEERS", peers)
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
+        monkeypatch.setenv(key, os.environ.get(key, ""))  # restored after the test: _set_environment sets them
+    args = argparse.Namespace(mode=mode, discovery_range="LOCALHOST", domain_id=None)
+    _set_environment(args, tmp_path, large_data=reader, image_reader=reader)
+    xml = Path(os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text()
+    assert ("<defaultUnicastLocatorList>" in xml) == (locator is not None) and (locator is None or locator in xml)
+    assert ("<segment_size>33554432</segment_size>" in xml) == reader
 
 
 def test_one_host_needs_localhost_discovery_and_no_static_peers() -> None:

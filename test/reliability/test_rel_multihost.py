@@ -1,6 +1,7 @@
 """Fault 6 (multi-host): the sim and each robot node on its own "computer" — a network namespace of its own, joined
 to the others by a veth link into a bridge namespace — running paper_fig8 end to end in lockstep, equal to the
-batch engine.
+batch engine; and in realtime with `amphi sim` and `amphi robot` started by hand, as on real robots, whose user data
+then goes over UDP on every interface (docs/reliability.md "A frozen robot and shared memory").
 
 The namespaces are created here (``ip netns add``, as root) and deleted in ``finally``; they have no link to the
 host's namespace, so traffic can only flow between them. Discovery is configured explicitly: no multicast
@@ -19,6 +20,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -26,7 +28,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rel_harness import CONFIG, NodeRun, free_domain, ros_env
+from rel_harness import CONFIG, NodeRun, dds_receive_threads, free_domain, ros_env, scenario_file, stop_procs, wait_for
 
 from amphi_formation.scenario import load_scenario
 from amphi_sim.engine import run_batch
@@ -125,6 +127,58 @@ def test_paper_fig8_across_network_namespaces(tmp_path: Path, record_property: p
     assert all(b > 100_000 for b in crossed.values()), crossed
     record_property("veth_bytes", crossed)
     record_property("sim_per_wall", summary["extra"]["sim_per_wall"])
+
+
+@pytest.mark.timeout(120)
+def test_hand_started_realtime_nodes_across_network_namespaces(tmp_path: Path) -> None:
+    """`amphi sim` and `amphi robot` in realtime, each on its own computer with the others as static peers: they take
+    user data over UDP on every interface (no shared-memory port), and the run forms as the batch engine does."""
+    reason = netns_unavailable()
+    if reason:
+        pytest.skip(f"network namespaces unavailable: {reason}")
+    duration = 10.0
+    file = scenario_file(tmp_path, "paper_fig8.yaml", {"duration": duration})
+    sc = load_scenario(file)
+    robots = [sc.ids[i] for i in sc.controlled]
+    domain = free_domain()
+    amphi = [sys.executable, "-m", "amphi_cli.main"]
+    cmds = {"sim": [*amphi, "sim", "--scenario", str(file), "--mode", "realtime", "--domain-id", str(domain),
+                    "--run-dir", str(tmp_path / "sim")]}
+    cmds |= {f"robot{r}": [*amphi, "robot", "--scenario", str(file), "--id", str(r), "--domain-id", str(domain)]
+             for r in robots}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def logs(what: str) -> str:
+        return "\n".join([what, *(f"--- {n}:\n{(tmp_path / f'{n}.log').read_text(errors='replace')[-2000:]}"
+                                   for n in procs)])
+
+    with lan(list(cmds)) as net:
+        env = ros_env(domain, ROS_STATIC_PEERS=";".join(addr for _, addr, _ in net.values()))
+        try:
+            for name, cmd in cmds.items():
+                with (tmp_path / f"{name}.log").open("wb") as log:
+                    procs[name] = subprocess.Popen(["ip", "netns", "exec", net[name][0], *cmd], env=env, stdout=log,
+                                                   stderr=subprocess.STDOUT)
+            # every node's receive threads, read while the run goes (a UDP one each: the read worked)
+            threads: dict[str, list[str]] = {}
+
+            def all_listening() -> bool:
+                threads.update({n: dds_receive_threads(p.pid) for n, p in procs.items()})
+                return all(any(t.startswith("dds.udp.") for t in ts) for ts in threads.values())
+
+            wait_for(all_listening, 60, "every node's receive threads", logs)
+            assert not any(t.startswith("dds.shm.") for ts in threads.values() for t in ts), threads
+            wait_for(lambda: procs["sim"].poll() is not None, 90, "the sim's end", logs)
+            assert procs["sim"].returncode == 0, logs(f"sim exit {procs['sim'].returncode}")
+            crossed = {h: link_bytes(ns, dev) for h, (ns, _, dev) in net.items()}
+        finally:
+            stop_procs(list(procs.values()))
+    summary = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    assert summary["extra"]["events_complete"] is True and summary["extra"]["rejected_inputs"] == {}, summary["extra"]
+    assert all(b > 100_000 for b in crossed.values()), crossed  # each computer's traffic went over its link
+    batch = run_batch(sc).summary  # realtime is not bit-identical, but forms alike
+    for got, want in zip(summary["edges"], batch.edges, strict=True):
+        assert abs(got["final_error_m"] - want.final_error_m) < 0.05, (got, want)
 
 
 def netem_unavailable() -> str | None:

@@ -114,6 +114,13 @@ def fastdds_profile(large_data: bool = False, udp_user_data: str | None = None) 
     return xml
 
 
+def udp_user_data(mode: str) -> bool:
+    """Whether a node of a run in ``mode`` takes its user data over UDP only (no shared-memory port a frozen process
+    could hold): in realtime, but for the readers of images (the perception nodes); a lockstep run's clock stops with
+    any frozen robot anyway, and shared memory is faster there."""
+    return mode == "realtime"
+
+
 def udp_user_data_address(discovery_range: str, env: Mapping[str, str]) -> str:
     """Where a participant that takes user data over UDP only listens: 127.0.0.1 when every participant it can reach
     is on this host (``one_host``), else every interface (other machines send to it)."""

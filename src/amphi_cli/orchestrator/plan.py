@@ -23,11 +23,11 @@ from amphi_cli.orchestrator.dds import (
     DISCOVERY_RANGES,
     DOMAIN_MAX,
     DOMAIN_MIN,
-    LOOPBACK,
     fastdds_profile,
-    one_host,
     pick_domain_id,
     ros_environment,
+    udp_user_data,
+    udp_user_data_address,
 )
 from amphi_cli.outputs import output_dir, output_file
 from amphi_formation.actuation import DEFAULT_HEARTBEAT_S
@@ -354,9 +354,9 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
     readers_env: dict[str, str] = {}  # the perception nodes' own profile
     if not env0.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
         profile = run_dir / "fastdds_profile.xml"
-        loopback = opts.mode == "realtime" and one_host(opts.discovery_range, env0)
-        profile.write_text(fastdds_profile(large_data=images, udp_user_data=LOOPBACK if loopback else None))
-        if images and loopback:  # only the image readers listen on shared memory (docs/reliability.md)
+        udp = udp_user_data_address(opts.discovery_range, env0) if udp_user_data(opts.mode) else None
+        profile.write_text(fastdds_profile(large_data=images, udp_user_data=udp))
+        if images and udp is not None:  # only the image readers listen on shared memory (docs/reliability.md)
             readers = run_dir / "fastdds_profile_images.xml"
             readers.write_text(fastdds_profile(large_data=True))
             readers_env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(readers)
