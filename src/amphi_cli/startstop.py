@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import signal
 import sys
 import tempfile
@@ -90,8 +91,10 @@ class _Ros:
         if domain_id is not None and not 0 <= domain_id <= DOMAIN_MAX:
             raise CliError(f"--domain-id: expected 0..{DOMAIN_MAX}, got {domain_id}")
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range
+        self._profile_dir: Path | None = None  # removed by close
         if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):  # the fleet's fast discovery profile
-            profile = Path(tempfile.mkdtemp(prefix="amphi-")) / "fastdds_profile.xml"
+            self._profile_dir = Path(tempfile.mkdtemp(prefix="amphi-"))
+            profile = self._profile_dir / "fastdds_profile.xml"
             # user data over UDP only: every node's /diagnostics comes to this tool, and a tool stopped (Ctrl-Z)
             # inside its shared-memory port's mutex would block their publishes (docs/reliability.md)
             profile.write_text(fastdds_profile(udp_user_data=udp_user_data_address(discovery_range, os.environ)))
@@ -137,6 +140,8 @@ class _Ros:
         self.executor.shutdown(timeout_sec=0.0)
         destroy_node(self.node)
         self.rclpy.try_shutdown(context=self.context)
+        if self._profile_dir is not None:  # every `amphi start`/`stop` left one behind until 2026-12-18
+            shutil.rmtree(self._profile_dir, ignore_errors=True)
 
 
 def run_start(args: argparse.Namespace) -> int:

@@ -34,7 +34,10 @@ def test_parse_delay() -> None:
 
 def test_realtime_robots_and_plant_only_sim_started_by_amphi_start(tmp_path: Path) -> None:
     domain = pick_domain_id()
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(REPO / "src"))
+    scratch = tmp_path / "tmp"  # the processes' TMPDIR: what they leave there is checked at the end
+    scratch.mkdir()
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(REPO / "src"),
+               TMPDIR=str(scratch))
     env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     fig8 = str(CONFIG / "paper_fig8.yaml")
     common = ["--scenario", fig8, "--set", f"duration={DURATION_S}", "--domain-id", str(domain)]
@@ -87,6 +90,8 @@ def test_realtime_robots_and_plant_only_sim_started_by_amphi_start(tmp_path: Pat
         executor.shutdown(timeout_sec=0.0)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+    # their temporary directories (parameters, profiles) are gone: `amphi start` left its profile's until 12-18
+    assert sorted(p.name for p in scratch.iterdir()) == []
     summary = json.loads((run_dir / "summary.json").read_text())
     finals = [e["final_error_m"] for e in summary["edges"]]
     assert max(finals) < 0.01, finals  # the triangle formed
