@@ -13,7 +13,7 @@ Run directory (default ``runs/<scenario>-<YYYYmmdd-HHMMSS>/``)::
     params/robot<i>.yaml
     params/recorder.yaml   with --record
     fastdds_profile.xml    Fast DDS participant profile (FASTRTPS_DEFAULT_PROFILES_FILE of every process)
-    fastdds_profile_images.xml   the perception nodes' own, in a realtime image run on one host (they read the images)
+    fastdds_profile_images.xml   the perception nodes' own in a realtime image run (they read the images)
     logs/<node>.log        stdout + stderr of each child; logs/ros/ holds the ROS log files (ROS_LOG_DIR)
     logs/orchestrator_shm.json, logs/shm_cleanup.json   the Fast DDS /dev/shm objects seen and removed
     pids.json              {"orchestrator": pid, "children": {"sim": pid, "robot1": pid, ...}}
