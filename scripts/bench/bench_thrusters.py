@@ -118,7 +118,7 @@ class Rig:
         self.ids, self.watchdog_s = ids, watchdog_s
         self.domain = pick_domain_id()
         self.env = env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(self.domain),
-                   PYTHONPATH=str(REPO / "src"), PYTHONUNBUFFERED="1")
+                              PYTHONPATH=str(REPO / "src"), PYTHONUNBUFFERED="1")
         self.fakes = {i: FakeMotorController(4, 3.0).__enter__() for i in ids}
         self.procs: list[subprocess.Popen[bytes]] = []
         amphi = [sys.executable, "-m", "amphi_cli.main"]
