@@ -22,11 +22,13 @@ from typing import Any
 import numpy as np
 import pytest
 from fg_client import ENDED, FoxgloveClient, Received
+from rosbags.rosbag2 import Reader
 
 from amphi_cli import orchestrator
 from amphi_formation.scenario import Scenario, load_scenario
 from amphi_live.address import free_port
 from amphi_msgs_py import topics
+from amphi_msgs_py.rawcdr import decode_pose_stamped
 from amphi_ros.markers import EDGE_ALPHA, PAPER_RGB, TARGET_RGB
 from amphi_ros.sim_node import SimParams
 
@@ -104,6 +106,15 @@ def _has_last_sample(got: Any, sc: Any) -> bool:
     stamps = [tr.header.stamp.sec * 10**9 + tr.header.stamp.nanosec for _, m in got.messages[topics.TF][-8:]
               for tr in m.transforms if tr.child_frame_id == topics.base_frame(1)]
     return bool(stamps) and last in _samples(stamps, sc.dt).tolist()
+
+
+def _first_stamp_received_from(bag: Path, topic: str, t_ns: int) -> int:
+    """The header stamp of the bag's first ``topic`` PoseStamped received at or after ``t_ns`` (read with rosbags)."""
+    with Reader(bag) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        for _, _, data in reader.messages(connections=connections, start=t_ns):
+            return decode_pose_stamped(bytes(data))[0]
+    raise AssertionError(f"no {topic} message received at or after {t_ns / 1e9} s in {bag}")
 
 
 def _samples(stamps_ns: list[int], dt: float) -> np.ndarray:
@@ -235,9 +246,11 @@ def test_play_serves_the_bag_with_seek_and_pacing(live_run: LiveRun, tmp_path: P
         client.playback_control(True, 10.0, int(30e9), "to-30-s")  # seek into the bag after the end
         client.receive_until(lambda got: len(got.messages[topics.pose_topic(1)]) > n_before + 5, 60.0)
         first = _stamps_ns(got.messages[topics.pose_topic(1)][n_before:])[0]
-        # the player seeks by the bag's receive times; a pose's header stamp precedes its receive time by the
-        # recording lag (0.15 s seen under load), so the first pose's stamp is at most that before the target
-        assert 29.5e9 <= first <= 30.5e9
+        # the player seeks by the bag's receive times, as ros2 bag play does: the first pose served is the bag's
+        # first one received at or after the target. Its header stamp precedes the target by the recording lag,
+        # which load sets (0.15 s seen, 0.55 s in CI: the recorder is outside lockstep's handshake)
+        expected = _first_stamp_received_from(live_run.bag, topics.pose_topic(1), int(30e9))
+        assert first == expected, f"served from {first / 1e9} s, the bag's first at 30 s: {expected / 1e9} s"
         client.close()
     finally:
         _stop(proc)
