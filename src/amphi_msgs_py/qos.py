@@ -44,15 +44,18 @@ def imu_qos(lockstep: bool) -> QoSProfile:
     return stereo_qos(lockstep)
 
 
-EVENT_DEPTH = 10
-"""History of an edge's event topic (latched): what a late joiner receives."""
+EVENT_DEPTH = 100
+"""History of an edge's event topic (latched): what a late joiner receives, and how many events a reader that falls
+behind can still ask for again. An edge fires at most once a sample, so 100 covers 100 samples, as the per-sample
+topics' histories do: a lockstep recorder frozen for 80 samples lost 4-30 events per edge with 10
+(test_recorder.py, falling behind)."""
 
 
 def event_qos() -> QoSProfile:
-    """Reliable, transient local, keep last ``EVENT_DEPTH`` (10): a (re)started head receives the edge's last events.
+    """Reliable, transient local, keep last ``EVENT_DEPTH`` (100): a (re)started head receives the edge's last events.
 
-    Depth 10 rather than 1 so that a live subscriber (sim, recorder) that has not acknowledged one event
-    before the next is written still receives both; a late joiner applies them in order, ending on the last.
+    Deeper than 1 so that a subscriber that falls behind (a recorder on a loaded machine: lockstep does not wait
+    for it) still receives every event; a late joiner applies them in order, ending on the last.
     """
     return _keep_last(EVENT_DEPTH, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -83,9 +86,14 @@ def diagnostics_intake_qos() -> QoSProfile:
     return _keep_last(DIAGNOSTICS_INTAKE_DEPTH)
 
 
+MARKERS_DEPTH = 25
+"""History of ``/sim/markers``: at the default 5 Hz (sim time) and dt = 0.05 s, 25 scene updates span 100 samples, the
+per-sample topics' histories (a lockstep recorder frozen for 80 samples lost 16-18 of them with 5)."""
+
+
 def markers_qos() -> QoSProfile:
-    """Reliable, keep last 5: ``/sim/markers``."""
-    return _keep_last(5)
+    """Reliable, keep last ``MARKERS_DEPTH``: ``/sim/markers``."""
+    return _keep_last(MARKERS_DEPTH)
 
 
 def clock_qos(reliable: bool = False) -> QoSProfile:

@@ -27,7 +27,7 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 
 from amphi_cli.common import stop_processes
-from amphi_cli.orchestrator.dds import pick_domain_id
+from amphi_cli.orchestrator.dds import LOOPBACK, fastdds_profile, pick_domain_id, udp_user_data
 from amphi_formation.scenario import load_scenario
 from amphi_msgs_py import qos, topics
 from amphi_msgs_py.convert import start_msg
@@ -47,7 +47,9 @@ class RosSystem:
 
     def __init__(self, scenario_file: Path, run_dir: Path, *, mode: str = "lockstep", bag_dir: Path | None = None,
                  extra_subscriptions: dict[str, tuple[type, Callable[[Any], None]]] | None = None,
-                 profile_dir: Path | None = None) -> None:
+                 profile_dir: Path | None = None, run_profile: bool = False) -> None:
+        """``profile_dir``: run each node under cProfile, writing there; ``run_profile``: give every node the Fast DDS
+        profile ``amphi run`` writes for this mode (else Fast DDS's defaults)."""
         self.scenario_file = scenario_file
         self.sc = load_scenario(scenario_file)
         self.run_dir = run_dir
@@ -61,6 +63,10 @@ class RosSystem:
         self.logs: dict[str, Path] = {}
         self._extra = extra_subscriptions or {}
         self._profile_dir = profile_dir
+        if run_profile:
+            profile = run_dir / "fastdds_profile.xml"
+            profile.write_text(fastdds_profile(udp_user_data=LOOPBACK if udp_user_data(mode) else None))
+            self.env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
         self.cmds: dict[str, list[str]] = {}
         params = run_dir / "params"
         self.cmds[SIM] = ["-m", "amphi_ros.sim_node", "--ros-args", "--params-file",

@@ -32,7 +32,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from ros_system import RECORDER, SIM, RosSystem
+from ros_system import RECORDER, SIM, RosSystem, read_summary
 from rosbags.rosbag2 import Reader
 from std_msgs.msg import Header
 
@@ -199,6 +199,76 @@ def test_bag_info_command(recorded: Recorded) -> None:
     assert f"Topic: {topics.pose_topic(1)}" in result.stdout
     missing = amphi("bag", "info", str(recorded.run_dir / "nope"))
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1
+
+
+# ------------------------------------------------------------------------------------------- falling behind
+
+BEHIND_SAMPLES = 80  # how far the frozen recorder falls behind the sim: within every writer's history (100 deep)
+FREEZES_FROM = (100, 300, 500)  # the samples at which it is frozen, each time for BEHIND_SAMPLES
+
+
+def _fall_behind(system: RosSystem, latest: list[int], samples: int) -> int:
+    """Freeze the recorder (SIGSTOP) until the sim is ``samples`` samples further on, then continue it; how far it
+    fell behind. A recorder frozen inside its shared-memory port's lock holds the sim as well (docs/reliability.md
+    "A frozen robot and shared memory"), so then it is let go and frozen again a little later."""
+    recorder = system.procs[RECORDER]
+    behind = 0
+    for _attempt in range(3):
+        frozen_at = latest[0]
+        os.kill(recorder.pid, signal.SIGSTOP)
+        try:
+            deadline = time.monotonic() + 5.0
+            while latest[0] < frozen_at + samples and time.monotonic() < deadline:
+                system.executor.spin_once(timeout_sec=0.05)
+        finally:
+            os.kill(recorder.pid, signal.SIGCONT)
+        behind = latest[0] - frozen_at
+        if behind >= samples:
+            return behind
+        goal = latest[0] + 20
+        system.spin_until(lambda goal=goal: latest[0] >= goal, 30.0, "the sim going on")
+    return behind
+
+
+def test_a_recorder_that_falls_behind_the_sim_loses_nothing(tmp_path: Path) -> None:
+    """Lockstep does not wait for the recorder, so under load it falls behind the sim (in CI: 11 samples behind;
+    a loaded run lost 82 of 975 events and 9 of 200 scene updates from its bag). Its shared-memory port fills while
+    it is starved, and a reliable reader gets the messages that did not fit only when it asks for them again, at the
+    writer's next heartbeat, and only while the writer's keep-last history still holds them. Here the recorder of a
+    lockstep paper_fig8 run (dt 0.05: events on most samples, a scene update every 4th), with the run's Fast DDS
+    profile, is frozen three times while the sim runs BEHIND_SAMPLES samples on: the bag has every pose, cloud,
+    command, event and scene update of the run. With Fast DDS's 3 s heartbeat it lost poses, clouds and commands
+    in 2 of 4 runs of one freeze."""
+    scenario = CONFIG / "paper_fig8.yaml"
+    bag = tmp_path / "bag"
+    latest = [-1]  # the newest sample of /robot1/pose the test node has seen
+
+    def on_pose(msg: PoseStamped) -> None:
+        latest[0] = max(latest[0], sample_index(stamp_to_ns(msg.header.stamp), 0, 0.05))
+
+    extra = {topics.pose_topic(1): (PoseStamped, on_pose)}
+    with RosSystem(scenario, tmp_path, bag_dir=bag, extra_subscriptions=extra, run_profile=True) as system:
+        system.wait_ready()
+        system.start()
+        behind = []
+        for k in FREEZES_FROM:
+            system.spin_until(lambda k=k: latest[0] >= k, 60.0, f"sample {k}")
+            behind.append(_fall_behind(system, latest, BEHIND_SAMPLES))
+        assert min(behind) >= BEHIND_SAMPLES, system.failure(f"the sim did not run on, recorder frozen: {behind}")
+        system.wait_sim()
+        rcs = system.stop(*(n for n in system.procs if n != SIM))
+        assert all(rc == 0 for rc in rcs.values()), system.failure(f"exit statuses on SIGINT: {rcs}")
+    sc, summary = system.sc, read_summary(tmp_path)
+    counts = {t.name: t.message_count for t in bag_info(bag).topics}
+    N = sc.samples
+    expected = {topics.pose_topic(i): N for i in sc.ids}
+    for k in sc.controlled:
+        expected[topics.stereo_topic(sc.ids[k])] = expected[topics.cmd_vel_topic(sc.ids[k])] = N
+    for edge, metrics in zip(sc.edges, summary["edges"], strict=True):
+        expected[topics.event_topic(edge.head, edge.tail)] = metrics["events"]
+    expected[topics.MARKERS] = N // round(1.0 / (5.0 * sc.dt))
+    lost = {name: n - counts.get(name, 0) for name, n in expected.items() if counts.get(name, 0) != n}
+    assert not lost, f"messages missing from the bag (samples behind: {behind}), per topic: {lost}"
 
 
 # ------------------------------------------------------------------------------------------------ SIGKILL

@@ -29,6 +29,12 @@ OWN_ENVIRONMENT = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_D
 # participant that missed its peers' first announcements (processes start up to seconds apart on a loaded 2-core
 # machine) is found within ~1 s instead of waiting for the default 3 s lease announcement. leaseDuration stays
 # generous: a participant starved of CPU for a few seconds must not be declared dead mid-run.
+# Data writers: a reliable writer's heartbeat every 100 ms instead of Fast DDS's 3 s. A reader that missed a message
+# (its shared-memory port full while it was starved of CPU, or a UDP loss) asks for it again only at a heartbeat,
+# and by then a lockstep sim running at 10x has written 3 s x 10 = 30 s of samples, past every keep-last history: a
+# recorder frozen three times for 80 samples lost poses, clouds and commands from histories 100 deep in 3 of 6 runs
+# (test_recorder.py, falling behind; docs/recording.md). Fast DDS sends periodic heartbeats only while a reader has
+# not acknowledged, so a run that keeps up pays nothing for it.
 FASTDDS_PROFILE_XML = """\
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- written by amphi run: default participant profile of every process of this run -->
@@ -47,6 +53,11 @@ FASTDDS_PROFILE_XML = """\
       </builtin>
     </rtps>
   </participant>
+  <data_writer profile_name="amphi_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>
 """
 
