@@ -30,7 +30,6 @@ from amphi_live.address import free_port
 from amphi_msgs_py import topics
 from amphi_msgs_py.rawcdr import decode_pose_stamped
 from amphi_ros.markers import EDGE_ALPHA, PAPER_RGB, TARGET_RGB
-from amphi_ros.sim_node import SimParams
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "config" / "paper_fig8.yaml"
@@ -115,6 +114,18 @@ def _first_stamp_received_from(bag: Path, topic: str, t_ns: int) -> int:
         for _, _, data in reader.messages(connections=connections, start=t_ns):
             return decode_pose_stamped(bytes(data))[0]
     raise AssertionError(f"no {topic} message received at or after {t_ns / 1e9} s in {bag}")
+
+
+def _bag_samples(bag: Path, dt: float) -> dict[str, list[int]]:
+    """The samples of robot 1's poses and of the scene updates in the bag, in the bag's order (read with rosbags)."""
+    from amphi_ros.bag import read_messages
+
+    got: dict[str, list[int]] = {topics.pose_topic(1): [], topics.MARKERS: []}
+    for item in read_messages(bag, list(got)):
+        msg: Any = item.msg
+        header = msg.header if item.topic == topics.pose_topic(1) else msg.markers[0].header
+        got[item.topic].append(header.stamp.sec * 10**9 + header.stamp.nanosec)
+    return {topic: _samples(stamps, dt).tolist() for topic, stamps in got.items()}
 
 
 def _samples(stamps_ns: list[int], dt: float) -> np.ndarray:
@@ -230,17 +241,20 @@ def test_play_serves_the_bag_with_seek_and_pacing(live_run: LiveRun, tmp_path: P
         client.receive_until(lambda got: _has_last_sample(got, sc), 10.0)
         seek = next(i for i, p in enumerate(got.playback) if p[3] and p[4] == "from-the-start")
         assert got.playback[seek][1] == 0  # the state after the seek: at the start
+        # what the pass must serve: every message of the bag once, in order (test_recorder.py holds that the bag
+        # has every message of the run; here a loaded run's bag once lacked 9 scene updates, which the player
+        # rightly did not serve)
+        in_bag = _bag_samples(live_run.bag, sc.dt)
         poses = got.messages[topics.pose_topic(1)]
         ks = _samples(_stamps_ns(poses), sc.dt)
         start = int(np.flatnonzero(ks == 0)[-1])  # the replay from the seek on
-        assert ks[start:].tolist() == list(range(sc.samples))  # every pose once, in order
+        assert ks[start:].tolist() == in_bag[topics.pose_topic(1)]  # every pose once, in order
         tfs = got.messages[topics.TF]
         assert sum(tr.child_frame_id == topics.base_frame(1) for _, m in tfs for tr in m.transforms) >= sc.samples
         scenes = _samples([a.markers[0].header.stamp.sec * 10**9 + a.markers[0].header.stamp.nanosec
                            for _, a in got.messages[topics.MARKERS]], sc.dt)
         first = int(np.flatnonzero(scenes == 0)[-1])  # the scene updates of the replay from the seek on
-        every = round(1.0 / (SimParams().marker_rate_hz * sc.dt))
-        assert scenes[first:].tolist() == list(range(0, sc.samples, every))  # every one in the bag, once, in order
+        assert scenes[first:].tolist() == in_bag[topics.MARKERS]  # every one in the bag, once, in order
         assert wall >= 0.8 * sc.duration / 10  # paced at 10x the bag's speed, not faster
         n_before = len(poses)
         client.playback_control(True, 10.0, int(30e9), "to-30-s")  # seek into the bag after the end
