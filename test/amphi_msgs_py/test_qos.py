@@ -24,11 +24,11 @@ CASES: list[tuple[Callable[[], QoSProfile], ReliabilityPolicy, DurabilityPolicy,
     (m.latched_qos, R, TL, 1),
     (lambda: m.stereo_qos(True), R, VOL, 100),
     (lambda: m.stereo_qos(False), BE, VOL, 5),
-    (m.event_qos, R, TL, 10),
+    (m.event_qos, R, TL, 100),
     (m.cmd_qos, R, VOL, 100),
     (m.pose_qos, R, VOL, 100),
     (m.diagnostics_qos, R, VOL, 50),
-    (m.markers_qos, R, VOL, 5),
+    (m.markers_qos, R, VOL, 25),
     (m.clock_qos, BE, VOL, 1),
 ]
 
