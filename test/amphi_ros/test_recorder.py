@@ -38,7 +38,7 @@ from std_msgs.msg import Header
 
 from amphi_cli.orchestrator.dds import pick_domain_id
 from amphi_formation.metrics import EdgeMetrics, RobotMetrics, RunSummary, format_table
-from amphi_formation.scenario import Scenario
+from amphi_formation.scenario import Scenario, load_scenario
 from amphi_msgs_py import qos, topics
 from amphi_msgs_py.convert import pose_stamped, sample_index, stamp_to_ns, start_msg
 from amphi_ros.bag import bag_info, read_messages
@@ -53,6 +53,20 @@ ALLOWED_LOSS_S = 1.3  # one split plus the time to close it, with margin for a l
 def amphi(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "amphi_cli.main", *args], capture_output=True, text=True,
                           timeout=timeout, check=False)
+
+
+def run_counts(sc: Scenario, summary: dict[str, Any]) -> dict[str, int]:
+    """The messages a lockstep run's bag must hold, per topic: one ground-truth pose per sample (t_0 .. t_{N-1}) of
+    every robot, a cloud and a command per sample of every controlled robot, each edge's events (the summary's), and
+    the sim's 5 Hz (sim time) scene updates."""
+    N = sc.samples
+    counts = {topics.pose_topic(i): N for i in sc.ids}
+    for k in sc.controlled:
+        counts[topics.stereo_topic(sc.ids[k])] = counts[topics.cmd_vel_topic(sc.ids[k])] = N
+    for edge, metrics in zip(sc.edges, summary["edges"], strict=True):
+        counts[topics.event_topic(edge.head, edge.tail)] = metrics["events"]
+    counts[topics.MARKERS] = N // round(1.0 / (5.0 * sc.dt))
+    return counts
 
 
 def summary_from_json(d: dict[str, Any]) -> RunSummary:
@@ -100,17 +114,8 @@ def test_bag_is_complete_and_counts_match_the_run(recorded: Recorded, record_pro
     assert info.custom_data["scenario"] == SCENARIO.read_text()
     assert info.custom_data["amphi_version"]
     counts = {t.name: t.message_count for t in info.topics}
-    N = sc.samples
-    for i in sc.ids:
-        assert counts[topics.pose_topic(i)] == N, "one ground-truth pose per sample (t_0 .. t_{N-1})"
-    for k in sc.controlled:
-        rid = sc.ids[k]
-        assert counts[topics.stereo_topic(rid)] == N
-        assert counts[topics.cmd_vel_topic(rid)] == N
-    for edge, metrics in zip(sc.edges, s["edges"], strict=True):
-        assert counts[topics.event_topic(edge.head, edge.tail)] == metrics["events"]
-    assert sum(counts[topics.event_topic(e.head, e.tail)] for e in sc.edges) == sum(e["events"] for e in s["edges"])
-    assert counts[topics.MARKERS] == N // round(1.0 / (5.0 * sc.dt))  # the sim's 5 Hz (sim time) markers
+    expected = run_counts(sc, s)
+    assert {name: counts.get(name, 0) for name in expected} == expected
     assert counts[topics.CLOCK] > 0 and counts[topics.DIAGNOSTICS] > 0
     # /formation/start: one message, repeated at the start of every later split
     starts = list(read_messages(recorded.bag, [topics.START]))
@@ -237,14 +242,15 @@ def test_a_recorder_that_falls_behind_the_sim_loses_nothing(tmp_path: Path) -> N
     writer's next heartbeat, and only while the writer's keep-last history still holds them. Here the recorder of a
     lockstep paper_fig8 run (dt 0.05: events on most samples, a scene update every 4th), with the run's Fast DDS
     profile, is frozen three times while the sim runs BEHIND_SAMPLES samples on: the bag has every pose, cloud,
-    command, event and scene update of the run. With Fast DDS's 3 s heartbeat it lost poses, clouds and commands
-    in 2 of 4 runs of one freeze."""
+    command, event and scene update of the run. It failed with 10 events and 5 scene updates of history in 4 of 4
+    runs, and with Fast DDS's 3 s heartbeat (poses, clouds and commands missing) in 3 of 6."""
     scenario = CONFIG / "paper_fig8.yaml"
     bag = tmp_path / "bag"
+    dt = load_scenario(scenario).dt
     latest = [-1]  # the newest sample of /robot1/pose the test node has seen
 
     def on_pose(msg: PoseStamped) -> None:
-        latest[0] = max(latest[0], sample_index(stamp_to_ns(msg.header.stamp), 0, 0.05))
+        latest[0] = max(latest[0], sample_index(stamp_to_ns(msg.header.stamp), 0, dt))
 
     extra = {topics.pose_topic(1): (PoseStamped, on_pose)}
     with RosSystem(scenario, tmp_path, bag_dir=bag, extra_subscriptions=extra, run_profile=True) as system:
@@ -258,15 +264,8 @@ def test_a_recorder_that_falls_behind_the_sim_loses_nothing(tmp_path: Path) -> N
         system.wait_sim()
         rcs = system.stop(*(n for n in system.procs if n != SIM))
         assert all(rc == 0 for rc in rcs.values()), system.failure(f"exit statuses on SIGINT: {rcs}")
-    sc, summary = system.sc, read_summary(tmp_path)
     counts = {t.name: t.message_count for t in bag_info(bag).topics}
-    N = sc.samples
-    expected = {topics.pose_topic(i): N for i in sc.ids}
-    for k in sc.controlled:
-        expected[topics.stereo_topic(sc.ids[k])] = expected[topics.cmd_vel_topic(sc.ids[k])] = N
-    for edge, metrics in zip(sc.edges, summary["edges"], strict=True):
-        expected[topics.event_topic(edge.head, edge.tail)] = metrics["events"]
-    expected[topics.MARKERS] = N // round(1.0 / (5.0 * sc.dt))
+    expected = run_counts(system.sc, read_summary(tmp_path))
     lost = {name: n - counts.get(name, 0) for name, n in expected.items() if counts.get(name, 0) != n}
     assert not lost, f"messages missing from the bag (samples behind: {behind}), per topic: {lost}"
 
