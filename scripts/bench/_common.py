@@ -8,13 +8,16 @@ Import it from a script in this directory with ``from _common import ...`` (the 
 
 from __future__ import annotations
 
+import atexit
 import datetime as _dt
 import json
 import os
 import platform
 import shlex
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -23,6 +26,14 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def scratch_dir(prefix: str) -> Path:
+    """A temporary directory for a benchmark's runs, removed when the script exits (on Ctrl-C too): every run
+    left its directory in /tmp before (36 from one session's benchmarks)."""
+    path = Path(tempfile.mkdtemp(prefix=prefix))
+    atexit.register(shutil.rmtree, path, True)
+    return path
 
 
 def cpu_model() -> str:

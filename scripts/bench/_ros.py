@@ -14,7 +14,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
@@ -22,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from _common import REPO, add_src_to_path
+from _common import REPO, add_src_to_path, scratch_dir
 
 add_src_to_path()
 
@@ -127,7 +126,7 @@ class Run:
 def amphi_run(scenario: str | Path, *extra: str, env: dict[str, str] | None = None,
               workdir: Path | None = None) -> Iterator[Run]:
     """``amphi run`` in the background; yields the Run; stops it and every leftover child on exit."""
-    base = Path(workdir or tempfile.mkdtemp(prefix="amphi_bench_"))
+    base = workdir or scratch_dir("amphi_bench_")
     run_dir = base / f"run{time.monotonic_ns()}"
     err = base / f"{run_dir.name}.stderr"
     with err.open("wb") as err_f:

@@ -35,7 +35,15 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from _common import add_src_to_path, format_table, machine_info, machine_line, markdown_table, write_results
+from _common import (
+    add_src_to_path,
+    format_table,
+    machine_info,
+    machine_line,
+    markdown_table,
+    scratch_dir,
+    write_results,
+)
 from _ros import CONFIG, load1, median, percentile, wait_for_quiet
 
 add_src_to_path()
@@ -141,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     info = machine_info()
     print(f"machine: {machine_line(info)}")
-    work = Path(tempfile.mkdtemp(prefix="amphi_bench_latency_"))
+    work = scratch_dir("amphi_bench_latency_")
     runs, loads, rule_runs = [], [], []
     for r in range(args.repeats + args.rule_runs):
         redrive = r < args.repeats

@@ -20,13 +20,20 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import yaml
-from _common import add_src_to_path, format_table, machine_info, machine_line, markdown_table, write_results
+from _common import (
+    add_src_to_path,
+    format_table,
+    machine_info,
+    machine_line,
+    markdown_table,
+    scratch_dir,
+    write_results,
+)
 from _ros import amphi_run, busy_fraction, load1, wait_done, wait_for_quiet, wait_ready
 
 add_src_to_path()
@@ -92,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     info = machine_info()
     print(f"machine: {machine_line(info)}")
-    work = Path(tempfile.mkdtemp(prefix="amphi_bench_fleet_"))
+    work = scratch_dir("amphi_bench_fleet_")
     rows: list[dict[str, Any]] = []
     largest: dict[str, int] = {}
     for layout in args.layouts.split(","):

@@ -23,12 +23,11 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import add_src_to_path, format_table, machine_info, machine_line, write_results
+from _common import add_src_to_path, format_table, machine_info, machine_line, scratch_dir, write_results
 from _ros import CONFIG, load1, run_to_end, wait_for_quiet
 
 add_src_to_path()
@@ -119,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     print(format_table(rows, BATCH_COLUMNS))
     rt: list[dict[str, Any]] = []
     if not args.skip_realtime:
-        work = Path(args.workdir or tempfile.mkdtemp(prefix="amphi_heading_"))
+        work = Path(args.workdir) if args.workdir else scratch_dir("amphi_heading_")
         rt = realtime_rows(args, work)
         print("\nRealtime (amphi run --mode realtime) next to the batch engine on the same scenario:")
         print(format_table(rt, RT_COLUMNS))

@@ -16,13 +16,21 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import REPO, add_src_to_path, format_table, machine_info, machine_line, markdown_table, write_results
+from _common import (
+    REPO,
+    add_src_to_path,
+    format_table,
+    machine_info,
+    machine_line,
+    markdown_table,
+    scratch_dir,
+    write_results,
+)
 from _ros import CONFIG, amphi_run, load1, median, ros_env, wait_done, wait_for_quiet
 
 add_src_to_path()
@@ -93,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     path = CONFIG / f"{args.scenario}.yaml"
     sc = load_scenario(path)
     batch = run_batch(sc)
-    work = Path(tempfile.mkdtemp(prefix="amphi_bench_live_"))
+    work = scratch_dir("amphi_bench_live_")
     rows: list[dict[str, Any]] = []
     for case in args.cases.split(","):
         speeds, loads, equal, messages = [], [], True, 0

@@ -22,12 +22,19 @@ import argparse
 import io
 import pstats
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import add_src_to_path, format_table, machine_info, machine_line, markdown_table, write_results
+from _common import (
+    add_src_to_path,
+    format_table,
+    machine_info,
+    machine_line,
+    markdown_table,
+    scratch_dir,
+    write_results,
+)
 from _ros import CONFIG, load1, median, ros_env, run_to_end, wait_for_quiet
 
 add_src_to_path()
@@ -88,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     info = machine_info()
     print(f"machine: {machine_line(info)}")
     rows = []
-    work = Path(tempfile.mkdtemp(prefix="amphi_bench_lockstep_"))
+    work = scratch_dir("amphi_bench_lockstep_")
     for name in args.scenarios.split(","):
         path = CONFIG / f"{name}.yaml"
         sc = load_scenario(path)

@@ -18,11 +18,10 @@ import shutil
 import statistics
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
-from _common import publish_table
+from _common import publish_table, scratch_dir
 from _ros import CONFIG, amphi_run, wait_done
 from bench_targets import realtime_run
 
@@ -36,7 +35,7 @@ def _phases(run_dir: Path) -> dict[str, float]:
 
 def lockstep_case() -> dict[str, float]:
     with amphi_run(CONFIG / "paper_tuned.yaml", "--set", "dt=0.02", "--ready-timeout", "180",
-                   workdir=Path(tempfile.mkdtemp(prefix="amphi_cold_"))) as run:
+                   workdir=scratch_dir("amphi_cold_")) as run:
         if wait_done(run, 600) != 0:
             raise RuntimeError(run.stderr()[-3000:])
         return _phases(run.run_dir)

@@ -30,12 +30,19 @@ import argparse
 import json
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-from _common import add_src_to_path, format_table, machine_info, machine_line, markdown_table, write_results
+from _common import (
+    add_src_to_path,
+    format_table,
+    machine_info,
+    machine_line,
+    markdown_table,
+    scratch_dir,
+    write_results,
+)
 from _ros import (
     CONFIG,
     amphi_run,
@@ -83,7 +90,7 @@ def robot_case(policy: str, rate: float, duration: float, warmup: float, fleet: 
         extra += ["--set", "trigger.policy=periodic"]
     if fleet:
         extra += ["--robots-per-process", "3"]
-    with amphi_run(CONFIG / "paper_tuned.yaml", *extra, workdir=Path(tempfile.mkdtemp(prefix="amphi_loop_"))) as run:
+    with amphi_run(CONFIG / "paper_tuned.yaml", *extra, workdir=scratch_dir("amphi_loop_")) as run:
         wait_ready(run, 240)
         time.sleep(warmup)  # the formation's transient and the first status ticks, not the steady loop
         pid = child_pids(run.run_dir)["robots1-3" if fleet else "robot1"]

@@ -42,7 +42,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from _common import REPO, add_src_to_path, format_table, machine_info, machine_line, markdown_table, write_results
+from _common import (
+    REPO,
+    add_src_to_path,
+    format_table,
+    machine_info,
+    machine_line,
+    markdown_table,
+    scratch_dir,
+    write_results,
+)
 from _ros import (
     CONFIG,
     amphi_run,
@@ -140,8 +149,7 @@ def realtime_run(dt: float, heartbeat_s: float, duration: float, warmup: float,
     (m/s): the scenario's ``actuation.deadband``."""
     extra = ["--mode", "realtime", "--set", f"dt={dt!r}", "--duration", str(duration), "--ready-timeout", "180",
              "--cmd-heartbeat", str(heartbeat_s), "--set", f"actuation.deadband={deadband!r}"]
-    with amphi_run(CONFIG / "paper_tuned.yaml", *extra,
-                   workdir=Path(tempfile.mkdtemp(prefix="amphi_targets_"))) as run:
+    with amphi_run(CONFIG / "paper_tuned.yaml", *extra) as run:
         wait_ready(run, 240)
         pids = child_pids(run.run_dir)
         if on_ready is not None:
@@ -236,7 +244,7 @@ def row_robot_cpu(args: argparse.Namespace) -> dict[str, Any]:
 def ping_floor(robots: int, rounds: int) -> dict[str, float]:
     """The round trip of a lockstep sample's exchange alone: ms per round (p50, p99) to ``robots`` echo nodes."""
     env = ros_env({"ROS_DOMAIN_ID": str(free_domain()), "PYTHONPATH": str(REPO / "src")})
-    out = Path(tempfile.mkdtemp(prefix="amphi_ping_")) / "rtt.json"
+    out = scratch_dir("amphi_ping_") / "rtt.json"
     echoes = [subprocess.Popen([PY, str(HERE / "_echo.py"), "echo", str(i), "--raw", "--lockstep"], env=env)
               for i in range(1, robots + 1)]
     try:
@@ -259,8 +267,7 @@ def row_lockstep(args: argparse.Namespace) -> dict[str, Any]:
     load0 = load1()
     speeds, floors = [], []
     for _ in range(args.lockstep_repeats):  # run and floor interleaved: both under the same load
-        with amphi_run(CONFIG / "paper_tuned.yaml", "--ready-timeout", "180",
-                       workdir=Path(tempfile.mkdtemp(prefix="amphi_targets_"))) as run:
+        with amphi_run(CONFIG / "paper_tuned.yaml", "--ready-timeout", "180") as run:
             if wait_done(run, 600) != 0:
                 raise RuntimeError(run.stderr()[-3000:])
             speeds.append(float(run.summary()["extra"]["sim_per_wall"]))

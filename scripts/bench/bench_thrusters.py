@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from _common import REPO, add_src_to_path, format_table, machine_info, machine_line, write_results
+from _common import REPO, add_src_to_path, format_table, machine_info, machine_line, scratch_dir, write_results
 
 add_src_to_path()
 
@@ -203,9 +203,7 @@ def _drive(rig: Rig, seconds: float, rate_hz: float, t0: float, steady: bool = F
 
 # ---------------------------------------------------------------------------------------------------- soak
 def soak(args: argparse.Namespace) -> int:
-    import tempfile
-
-    log_dir = Path(tempfile.mkdtemp(prefix="bench-thrusters-"))
+    log_dir = scratch_dir("bench-thrusters-")
     rig = Rig([1], args.watchdog, log_dir)
     info = machine_info()
     t_start = time.monotonic()
@@ -277,9 +275,7 @@ def _live(frame: Any) -> bool:
 
 
 def reaction(args: argparse.Namespace) -> int:
-    import tempfile
-
-    log_dir = Path(tempfile.mkdtemp(prefix="bench-thrusters-"))
+    log_dir = scratch_dir("bench-thrusters-")
     ids = [1, 2, 3]
     rig = Rig(ids, args.watchdog, log_dir)
     info = machine_info()
@@ -411,14 +407,12 @@ def frozen(args: argparse.Namespace) -> int:
     freeze this script publishes ``/formation/stop`` (default transports, this host) once the watchdog's zero frame is
     in. Twice: the thruster layer with Fast DDS's default transports (a shared-memory port, as before 12-18), and with
     the profile ``amphi thrusters`` writes (user data over UDP only)."""
-    import tempfile
-
     from amphi_cli.orchestrator.dds import fastdds_profile
 
     if subprocess.run(["which", "gdb"], capture_output=True).returncode != 0:
         print("frozen: needs gdb", file=sys.stderr)
         return 2
-    log_dir = Path(tempfile.mkdtemp(prefix="bench-thrusters-"))
+    log_dir = scratch_dir("bench-thrusters-")
     before = log_dir / "default_profile.xml"
     before.write_text(fastdds_profile())  # the run's profile without the UDP-only locator: Fast DDS's transports
     info = machine_info()
