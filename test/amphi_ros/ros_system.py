@@ -27,7 +27,7 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 
 from amphi_cli.common import stop_processes
-from amphi_cli.orchestrator.dds import LOOPBACK, fastdds_profile, pick_domain_id, udp_user_data
+from amphi_cli.orchestrator.dds import fastdds_profile, pick_domain_id, udp_user_data, udp_user_data_address
 from amphi_formation.scenario import load_scenario
 from amphi_msgs_py import qos, topics
 from amphi_msgs_py.convert import start_msg
@@ -65,7 +65,8 @@ class RosSystem:
         self._profile_dir = profile_dir
         if run_profile:
             profile = run_dir / "fastdds_profile.xml"
-            profile.write_text(fastdds_profile(udp_user_data=LOOPBACK if udp_user_data(mode) else None))
+            address = udp_user_data_address("LOCALHOST", self.env) if udp_user_data(mode) else None
+            profile.write_text(fastdds_profile(udp_user_data=address))
             self.env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
         self.cmds: dict[str, list[str]] = {}
         params = run_dir / "params"
