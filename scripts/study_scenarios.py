@@ -319,7 +319,8 @@ def main() -> int:
         import study_common
 
         study_common.prepare_dask(study_common)
-    study_scenarios(args, out, f".venv/bin/python scripts/study_scenarios.py --seeds {args.seeds}")
+    # the seeds the study runs (at most 10), so that the page's command reproduces it as written
+    study_scenarios(args, out, f".venv/bin/python scripts/study_scenarios.py --seeds {max(1, min(args.seeds, 10))}")
     print(f"wrote {out / 'scenarios.md'}")
     return 0
 

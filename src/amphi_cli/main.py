@@ -28,18 +28,19 @@ EXIT_FAILED = 1  # the run could not complete: a node died, readiness timed out
 EXIT_USAGE = 2  # bad input (one line on stderr); amphi_cli.common re-exports it
 EXIT_CONTACT = 3  # simulate/run: two robots came closer than 2r (--allow-contact: 0)
 EXIT_NO_FORMATION = 4  # simulate/run: the formation did not form (--allow-no-formation: 0)
-EXIT_WARNINGS = 5  # check --strict: the scenario is valid but check warned
+EXIT_WARNINGS = 5  # check --strict: the scenario is valid but check warned; run: an intruder (orchestrator.session)
 EXIT_INTERNAL = 70  # a bug in amphi (EX_SOFTWARE): one line naming the exception
 EXIT_SIGNAL_BASE = 128  # 130 on SIGINT, 143 on SIGTERM
 
 EXIT_STATUSES: dict[int, str] = {
     EXIT_OK: "done",
-    EXIT_FAILED: "run: a node died or never became ready",
+    EXIT_FAILED: "run: a node died or never became ready; start/stop: not confirmed within --timeout",
     EXIT_USAGE: "bad input: one line naming the field or option and the reason; nothing was started",
     EXIT_CONTACT: "simulate/run: two robots came within 2r of each other (--allow-contact keeps 0)",
     EXIT_NO_FORMATION: "simulate/run: the largest final |de| is above --formation-tolerance "
                        "(--allow-no-formation keeps 0)",
-    EXIT_WARNINGS: "check --strict: valid, with warnings",
+    EXIT_WARNINGS: "check --strict: valid, with warnings; run: done, but a node not of the run published on a "
+                   "guarded topic",
     EXIT_INTERNAL: "a bug in amphi (AMPHI_DEBUG=1 shows the traceback)",
     EXIT_SIGNAL_BASE + 2: "interrupted (SIGINT)",
     EXIT_SIGNAL_BASE + 15: "terminated (SIGTERM)",
