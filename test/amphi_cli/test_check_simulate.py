@@ -9,7 +9,7 @@ import pytest
 
 from amphi_cli.main import main
 from amphi_sim.engine import run_batch
-from conftest import CONFIG
+from conftest import CONFIG, REPO
 
 
 def test_check_paper_fig8(capsys: pytest.CaptureFixture[str]) -> None:
@@ -73,3 +73,15 @@ def test_sweep_prints_grid(capsys: pytest.CaptureFixture[str], tmp_path: Path) -
     assert "2/2 runs" in captured.err
     rows = json.loads(out_json.read_text())
     assert [r["trigger.sigma"] for r in rows] == [0.2, 0.4]
+
+
+@pytest.mark.parametrize("scenario", ["paper_fig8", "paper_tuned"])
+def test_the_readme_shows_what_simulate_prints(scenario: str, capsys: pytest.CaptureFixture[str]) -> None:
+    # the README's example output is a copy: it must not drift from the table (only the wall time may differ)
+    readme = (REPO / "README.md").read_text()
+    start = readme.index(f"```\nscenario {scenario}:") + 4
+    shown = readme[start:readme.index("```", start)].rstrip("\n").splitlines()
+    assert main(["simulate", str(CONFIG / f"{scenario}.yaml")]) == 0
+    printed = capsys.readouterr().out.rstrip("\n").splitlines()
+    assert [line for line in shown if not line.startswith("wall time:")] == \
+        [line for line in printed if not line.startswith("wall time:")]
