@@ -141,6 +141,9 @@ def test_lockstep_run_equals_batch_engine(tmp_path: Path, scenario: str, extra: 
     assert proc.returncode == 0, proc.stderr
     assert "updates U" in proc.stdout and "reduction" in proc.stdout  # the format_table summary
     ros = RunSummary.from_dict(json.loads(out_json.read_text()))
+    # the last progress line is the finished run's (it was the sim's last status that had come in: 0-95 %)
+    last = [line for line in proc.stderr.splitlines() if line.startswith("sim t = ")][-1]
+    assert "(100.0%)" in last and last.endswith(f"events {ros.total_events}"), last
     batch = run_batch(load(str(CONFIG / scenario), sets))
     ref = batch.summary
     assert ros.scenario == ref.scenario and ros.samples == ref.samples and ros.dt == ref.dt
@@ -363,6 +366,23 @@ def test_prepare_writes_the_run_directory(tmp_path: Path) -> None:
         "robot_id": 2, "use_sim_time": False,  # realtime at 1x: the system clock, as on a robot
         "cmd_heartbeat_s": DEFAULT_HEARTBEAT_S, **roster}}}  # event-driven actuation (docs/design.md §21)
     assert "<initialAnnouncements>" in (plan.run_dir / "fastdds_profile.xml").read_text()
+
+
+@pytest.mark.parametrize(("exported", "given", "noted"), [("173", None, True), ("", None, False), ("173", 17, False)])
+def test_the_banner_says_when_the_run_is_not_on_the_exported_domain(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                    exported: str, given: int | None,
+                                                                    noted: bool) -> None:
+    import io
+
+    from amphi_cli.orchestrator.session import _announce
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", exported)
+    opts = orchestrator.RunOptions(str(CONFIG / "paper_fig8.yaml"), domain_id=given, run_dir=str(tmp_path / "r"))
+    plan = orchestrator.prepare(opts, base_env={"PATH": "/bin"}, python="/py")
+    err = io.StringIO()
+    _announce(plan, opts, err)
+    note = f"not $ROS_DOMAIN_ID=173 (--domain-id 173 to run there); join it with --domain-id {plan.domain_id}"
+    assert (note in err.getvalue()) == noted, err.getvalue()
 
 
 def test_prepare_keeps_a_users_dds_profile_and_refuses_a_used_run_dir(tmp_path: Path) -> None:

@@ -39,6 +39,13 @@ class Progress:
             text += f"  held commands {held}"
         return text
 
+    @staticmethod
+    def final_values(samples: int, dt: float, events: int, sim_per_wall: object) -> dict[str, str]:
+        """The values of the last progress line, from a finished run's summary (samples, dt in s, events, sim s per
+        wall s): the sim's own last status may not have come in before it exited."""
+        return {"sample": str(samples), "samples": str(samples), "sim_time_s": f"{samples * dt:.3f}",
+                "sim_per_wall": "none" if sim_per_wall is None else str(sim_per_wall), "events": str(events)}
+
     def update(self, values: Mapping[str, str], force: bool = False) -> None:
         now = time.monotonic()
         if not self.tty and not force and now - self._last < PROGRESS_EVERY_S:

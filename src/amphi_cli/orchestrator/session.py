@@ -168,6 +168,13 @@ def _announce(plan: RunPlan, opts: RunOptions, err: IO[str]) -> None:
     say(err, f"amphi run: {sc.name}, {plan.mode}, {describe_layout(plan, opts.single_process)}, "
              f"ROS_DOMAIN_ID={plan.domain_id}, ROS_AUTOMATIC_DISCOVERY_RANGE={opts.discovery_range}, "
              f"run dir {plan.run_dir}")
+    exported = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if opts.domain_id is None and exported and exported != str(plan.domain_id):
+        # a run takes a free domain of its own so that two runs on one host never mix; a tool joining it from
+        # another terminal (amphi record, amphi stop, ros2 topic) must be told
+        say(err, f"amphi run: note: the run is on its own free domain {plan.domain_id}, not $ROS_DOMAIN_ID="
+                 f"{exported} (--domain-id {exported} to run there); join it with --domain-id {plan.domain_id} or "
+                 f"ROS_DOMAIN_ID={plan.domain_id}")
     if opts.live is not None:
         from amphi_live.address import parse_address
 
@@ -217,6 +224,9 @@ def _report_summary(plan: RunPlan, opts: RunOptions, sup: Supervisor, out: IO[st
         if note is not None:
             summary.extra["recording"], line = note
             say(err, line)
+    main.progress.update(Progress.final_values(summary.samples, summary.dt, summary.total_events,
+                                               summary.extra.get("sim_per_wall")), force=True)
+    main.progress.finish_line()
     out.write(format_table(summary) + "\n")
     out.flush()
     if opts.json_file:
@@ -348,8 +358,7 @@ class _MainLoop:
         for c in self.sup.newly_exited():
             rc = c.proc.returncode
             if c.name == SIM_CHILD and rc == 0 and self.started:
-                self.progress.update(self.mon.status.get(topics.sim_node(), self.last_sim_status), force=True)
-                return True
+                return True  # its last progress line comes from its summary (_report_summary)
             what = f"exited unexpectedly ({describe_status(rc)})"
             if c.name == RECORDER_CHILD and self.started and self.recorder_lost is None:
                 sim_s = float(self.last_sim_status.get("sim_time_s", "0") or 0.0)
