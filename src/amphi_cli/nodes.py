@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 from amphi_cli.common import CliError, check_realtime_factor
 from amphi_cli.outputs import output_dir
-from amphi_cli.ros_network import DOMAIN_MAX
+from amphi_cli.ros_network import DOMAIN_HELP, domain_id_error
 from amphi_cli.run import add_discovery_range, add_live
 from amphi_ros.modes import MODES
 
@@ -45,7 +45,7 @@ def _common(p: argparse.ArgumentParser, mode: str = "lockstep") -> None:
     p.add_argument("--mode", default=mode, choices=MODES, help=f"{mode} (default) or {other}")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (repeatable); use the same overrides for every node of a run")
-    p.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)")
+    p.add_argument("--domain-id", type=int, metavar="N", help=DOMAIN_HELP)
     p.add_argument("--allow-gamma-above-bound", action="store_true",
                    help="run even if trigger.gamma is not below the correct bound")
     p.add_argument("--realtime-factor", type=float, default=1.0, metavar="F",
@@ -83,8 +83,8 @@ def _resolve(args: argparse.Namespace) -> Scenario:
 
     opts = RunOptions(scenario=args.scenario, mode=args.mode, sets=list(args.set or []),
                                    allow_gamma_above_bound=args.allow_gamma_above_bound)
-    if args.domain_id is not None and not 0 <= args.domain_id <= DOMAIN_MAX:
-        raise CliError(f"--domain-id: expected 0..{DOMAIN_MAX}, got {args.domain_id}")
+    if (problem := domain_id_error(args.domain_id)) is not None:
+        raise CliError(problem)
     return resolve_scenario(opts)
 
 

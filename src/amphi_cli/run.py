@@ -55,7 +55,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
                    help="give up if not every node reports ready within S wall seconds (default 60)")
     p.add_argument("--record", metavar="DIR",
-                   help="record every topic into a rosbag2 (MCAP) bag DIR (see amphi report)")
+                   help="record every topic into a rosbag2 (MCAP) bag DIR (see amphi report); camera images "
+                        "only with --record-images")
+    p.add_argument("--record-images", action="store_true",
+                   help="image sensing: the bag also holds every camera's image_rect and camera_info (for amphi "
+                        "perception --bag; most of the run's bytes)")
     p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=None,
                    help="restart a robot process that dies during the run (default: on in realtime mode, off in "
                         "lockstep, where it is refused)")
@@ -90,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
         scenario=args.scenario, mode=args.mode, duration=args.duration, domain_id=args.domain_id, seed=args.seed,
         sets=list(args.set or []), json_file=args.json, run_dir=args.run_dir,
         allow_gamma_above_bound=args.allow_gamma_above_bound, discovery_range=args.discovery_range,
-        ready_timeout_s=args.ready_timeout, record=args.record, restart=args.restart,
+        ready_timeout_s=args.ready_timeout, record=args.record, record_images=args.record_images,
+        restart=args.restart,
         max_restarts=args.max_restarts, realtime_factor=args.realtime_factor,
         robots_per_process=args.robots_per_process, single_process=args.single_process, live=args.live,
         live_wait=getattr(args, "live_wait", False), cmd_heartbeat_s=args.cmd_heartbeat)

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, SupportsIndex
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, PointCloud2
+from sensor_msgs.msg import CameraInfo, Image, Imu, PointCloud2
 from std_msgs.msg import Float64MultiArray, Header
 from visualization_msgs.msg import MarkerArray
 
@@ -280,3 +280,14 @@ def all_topics(
             seen.add(name)
             specs.append(_spec(name, Vector3Stamped, qos.event_qos()))
     return specs
+
+
+def camera_topics(robot_id: SupportsIndex, rigs: int, *, lockstep: bool = True) -> list[TopicSpec]:
+    """The image and camera_info topics of robot ``robot_id``'s ``rigs`` stereo rigs (image sensing), rig by rig,
+    left then right, image before camera_info; ``lockstep`` selects their QoS (``qos.image_qos``)."""
+    from amphi_msgs_py import qos  # imported here, as in all_topics
+
+    profile = qos.image_qos(lockstep)
+    return [_spec(name, kind, profile) for k in range(rigs) for side in CAMERA_SIDES
+            for name, kind in ((image_topic(robot_id, k, side), Image), (camera_info_topic(robot_id, k, side),
+                                                                          CameraInfo))]

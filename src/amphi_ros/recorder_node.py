@@ -5,7 +5,9 @@
 Parameters: ``bag_dir`` (required, must not exist), ``scenario_file`` (the run's scenario: topics, types and QoS
 come from ``amphi_msgs_py.all_topics``; empty: discover the topics from the ROS graph), ``mode``
 (``lockstep`` | ``realtime``: selects the stereo QoS), ``use_sim_time`` (timestamps = the newest ``/clock``),
-``topics`` (only these; names of the contract, or any topic in discovery mode), ``split_seconds`` (the crash
+``topics`` (only these; names of the contract, or any topic in discovery mode), ``images`` (false: with a scenario
+under image sensing, also its robots' camera images and camera_info, ``amphi_msgs_py.camera_topics``: what
+``amphi perception --bag`` reads; off by default, they are most of a run's bytes), ``split_seconds`` (the crash
 bound, 1 s), ``discovery_timeout_s``.
 
 * Subscriptions are raw (``raw=True``): the CDR bytes rclpy receives are written unchanged with
@@ -95,12 +97,12 @@ class RecordTopic:
 
 
 def recorder_params(bag_dir: str | Path, scenario_file: str | Path, mode: str, *, use_sim_time: bool = True,
-                    split_seconds: float = 1.0) -> dict[str, Any]:
+                    split_seconds: float = 1.0, images: bool = False) -> dict[str, Any]:
     """The recorder's ``ros__parameters`` for a run (write them with ``amphi_ros.params.write_params``)."""
     if mode not in MODES:
         raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {mode!r}")
     return {"bag_dir": str(Path(bag_dir).resolve()), "scenario_file": str(Path(scenario_file).resolve()),
-            "mode": mode, "use_sim_time": use_sim_time, "split_seconds": float(split_seconds)}
+            "mode": mode, "use_sim_time": use_sim_time, "split_seconds": float(split_seconds), "images": images}
 
 
 def recorder_command(params_file: str | Path) -> list[str]:
@@ -143,17 +145,25 @@ def message_class(type_name: str) -> type:
     return cls
 
 
-def scenario_topics(sc: Scenario, mode: str) -> list[RecordTopic]:
+def scenario_topics(sc: Scenario, mode: str, images: bool = False) -> list[RecordTopic]:
     """Every topic a run of ``sc`` publishes (``amphi_msgs_py.all_topics``), with the publishers' QoS.
 
     Scripted robots run no robot node: their stereo and cmd_vel topics are left out. The IMU topics are in when the
-    robots take their heading from them (``heading.source: imu``).
+    robots take their heading from them (``heading.source: imu``). ``images``: also the controlled robots' camera
+    topics (``amphi_msgs_py.camera_topics``); RecorderError unless the scenario senses with images.
     """
     scripted = [sc.ids[k] for k in range(sc.n) if k not in sc.controlled]
     absent = {topics.stereo_topic(i) for i in scripted} | {topics.cmd_vel_topic(i) for i in scripted}
     imu_ids = [sc.ids[i] for i in sc.controlled] if sc.heading.source == "imu" else []
     specs = topics.all_topics(sc.ids, [(e.head, e.tail) for e in sc.edges], lockstep=mode == "lockstep",
                               imu_ids=imu_ids)
+    if images:
+        if not sc.sensing.spec.images:
+            raise RecorderError(f"images: the scenario senses with {sc.sensing.mode!r}, not images: it has no camera "
+                                "topics to record")
+        for i in sc.controlled:
+            rid = sc.ids[i]
+            specs += topics.camera_topics(rid, len(sc.robot_rigs(rid)), lockstep=mode == "lockstep")
     return [RecordTopic(s.name, s.type_name, s.msg_type, s.qos, profile_yaml(s.qos), s.name != topics.START)
             for s in specs if s.name not in absent]
 
@@ -269,6 +279,7 @@ class RecorderParams:
     split_seconds: float
     topics: list[str]
     discovery_timeout_s: float
+    images: bool = False
 
 
 def _read_scenario(path: str) -> tuple[str, Scenario]:
@@ -285,18 +296,18 @@ class RecorderNode(Node):
 
     def __init__(self, bag_dir: str | Path | None = None, scenario_file: str | Path | None = None,
                  wanted: Sequence[str] | None = None, mode: str | None = None, split_seconds: float | None = None,
-                 *, node_name: str = NODE_NAME, namespace: str | None = None,
+                 *, images: bool | None = None, node_name: str = NODE_NAME, namespace: str | None = None,
                  should_stop: Callable[[], bool] = lambda: False) -> None:
         super().__init__(node_name, namespace=namespace or "", **NODE_OPTIONS)
         self.finished = False
         self.exit_code = 0
-        p = self._parameters_given(bag_dir, scenario_file, wanted, mode, split_seconds)
+        p = self._parameters_given(bag_dir, scenario_file, wanted, mode, split_seconds, images)
         self.bag, self.mode = Path(p.bag_dir), p.mode
         self.scenario: Scenario | None = None
         custom = {"amphi_version": amphi_version(), "mode": self.mode}
         if p.scenario_file:
             text, self.scenario = _read_scenario(p.scenario_file)
-            record = select(scenario_topics(self.scenario, self.mode), p.topics)
+            record = select(scenario_topics(self.scenario, self.mode, p.images), p.topics)
             custom["scenario"] = text
         else:
             record = discover_topics(self, p.topics, p.discovery_timeout_s, should_stop)
@@ -317,8 +328,8 @@ class RecorderNode(Node):
         self._on_status_timer()
 
     def _parameters_given(self, bag_dir: str | Path | None, scenario_file: str | Path | None,
-                          wanted: Sequence[str] | None, mode: str | None, split_seconds: float | None
-                          ) -> RecorderParams:
+                          wanted: Sequence[str] | None, mode: str | None, split_seconds: float | None,
+                          images: bool | None) -> RecorderParams:
         """The parameters, each overridden by its argument when given; RecorderError if unusable."""
         p = RecorderParams(
             bag_dir=str(bag_dir if bag_dir is not None else self.declare_parameter("bag_dir", "").value),
@@ -329,13 +340,16 @@ class RecorderNode(Node):
                                 else self.declare_parameter("split_seconds", 1.0).value),
             topics=[t for t in (wanted if wanted is not None else
                                 self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value or []) if t],
-            discovery_timeout_s=float(self.declare_parameter("discovery_timeout_s", 10.0).value))
+            discovery_timeout_s=float(self.declare_parameter("discovery_timeout_s", 10.0).value),
+            images=bool(images if images is not None else self.declare_parameter("images", False).value))
         if not p.bag_dir or p.bag_dir == ".":
             raise RecorderError("bag_dir: parameter required (the bag directory to create)")
         if Path(p.bag_dir).exists():
             raise RecorderError(f"bag_dir: {p.bag_dir} already exists")
         if p.mode not in MODES:
             raise RecorderError(f"mode: must be one of {', '.join(MODES)}, got {p.mode!r}")
+        if p.images and not p.scenario_file:
+            raise RecorderError("images: needs the scenario (scenario_file), which names the cameras")
         return p
 
     def _subscribe(self, record: Sequence[RecordTopic]) -> list[Subscription]:

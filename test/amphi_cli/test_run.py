@@ -267,13 +267,16 @@ def test_readiness_timeout_names_the_missing_nodes(tmp_path: Path) -> None:
     (["{fig8}", "--set", "trigger.gamma=0.5", "--set", "allow_gamma_above_bound=false"], ["trigger.gamma", "bound"]),
     (["{fig8}", "--domain-id", "999"], ["--domain-id"]),
     (["{fig8}", "--mode", "fast"], ["--mode"]),
+    (["{fig8}", "--record-images"], ["--record-images", "--record"]),
+    (["{fig8}", "--record", "{bag}", "--record-images"], ["--record-images", "not images"]),
 ])
 def test_bad_input_is_one_line_exit_2(tmp_path: Path, args: list[str], words: list[str]) -> None:
     bad = tmp_path / "bad.yaml"
     text = (CONFIG / "paper_fig8.yaml").read_text().replace("position: [0.5, 0.0, 0.0]", "position: [0.5, 0.0]")
     assert text != (CONFIG / "paper_fig8.yaml").read_text()
     bad.write_text(text)
-    paths = {"bad": str(bad), "missing": str(tmp_path / "nope.yaml"), "fig8": str(CONFIG / "paper_fig8.yaml")}
+    paths = {"bad": str(bad), "missing": str(tmp_path / "nope.yaml"), "fig8": str(CONFIG / "paper_fig8.yaml"),
+             "bag": str(tmp_path / "bag")}
     run_dir = tmp_path / "run"
     proc = subprocess.run(amphi("run", *[a.format(**paths) for a in args], "--run-dir", str(run_dir)),
                           capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=60)
@@ -289,9 +292,13 @@ def test_bad_input_is_one_line_exit_2(tmp_path: Path, args: list[str], words: li
     (["robot", "--scenario", "{fig8}", "--id", "7"], ["--id 7", "not a robot"]),
     (["robot", "--scenario", "{missing}", "--id", "1"], ["cannot read file"]),
     (["sim", "--scenario", "{fig8}", "--realtime-factor", "0"], ["--realtime-factor"]),
+    # a reliable reader never matches the best-effort clouds of a realtime run: the mode is not guessed
+    (["record", "{bag}", "--scenario", "{fig8}"], ["--mode", "required"]),
+    (["record", "{bag}", "--images"], ["--images", "--scenario"]),
 ])
 def test_single_node_bad_input_is_one_line_exit_2(tmp_path: Path, args: list[str], words: list[str]) -> None:
-    paths = {"missing": str(tmp_path / "nope.yaml"), "fig8": str(CONFIG / "paper_fig8.yaml")}
+    paths = {"missing": str(tmp_path / "nope.yaml"), "fig8": str(CONFIG / "paper_fig8.yaml"),
+             "bag": str(tmp_path / "bag")}
     proc = subprocess.run(amphi(*[a.format(**paths) for a in args], "--domain-id", str(domain())),
                           capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=60)
     assert proc.returncode == 2

@@ -426,3 +426,40 @@ def test_amphi_run_record_then_report(tmp_path: Path) -> None:
     counts = {t.name: t.message_count for t in bag_info(bag).topics}
     assert sum(n for name, n in counts.items() if topics.parse_event_topic(name)) == sc_events
     assert counts[topics.pose_topic(1)] == ran["samples"]
+
+
+@pytest.mark.timeout(240)
+def test_amphi_run_record_images_then_perception_offline_measures_what_the_run_did(tmp_path: Path) -> None:
+    """``amphi run images_triangle --record BAG --record-images``, then ``amphi perception --bag BAG``: the camera
+    images are in the bag (without --record-images they are not) and the offline pipeline measures from them what
+    the run's perception node measured and published (robot 2's recorded clouds, stamp by stamp)."""
+    from amphi_msgs_py.convert import cloud_to_points
+
+    bag, rid = tmp_path / "bag", 2
+    run = amphi("run", str(CONFIG / "images_triangle.yaml"), "--duration", "0.25", "--record", str(bag),
+                "--record-images", "--run-dir", str(tmp_path / "run"), "--domain-id", str(pick_domain_id()),
+                "--allow-no-formation", timeout=200)
+    assert run.returncode == 0, run.stderr[-3000:]
+    cameras = {t.name: t.message_count for t in bag_info(bag).topics if "/stereo0/" in t.name}
+    assert set(cameras) >= {topics.image_topic(rid, 0, "left"), topics.camera_info_topic(rid, 0, "right")}, cameras
+    out = tmp_path / "det.json"
+    offline = amphi("perception", "--scenario", str(tmp_path / "run" / "scenario.yaml"), "--id", str(rid), "--bag",
+                    str(bag), "--out", str(out))
+    assert offline.returncode == 0, offline.stderr
+    data = json.loads(out.read_text())
+    assert data["frames"] == cameras[topics.image_topic(rid, 0, "left")] > 0
+    measured: dict[int, list[tuple[int, list[float]]]] = {}
+    for d in data["detections"]:
+        measured.setdefault(int(d["stamp_ns"]), []).append((int(d["id"]), [d["x"], d["y"], d["z"]]))
+    clouds = {}
+    for m in read_messages(bag, [topics.stereo_topic(rid)]):
+        ids, xyz = cloud_to_points(m.msg)  # type: ignore[arg-type]
+        clouds[stamp_to_ns(m.msg.header.stamp)] = list(zip(ids.tolist(), xyz.tolist(), strict=True))  # type: ignore[attr-defined]
+    assert measured and all(clouds[stamp] == rows for stamp, rows in measured.items()), (measured, clouds)
+    # the same run without --record-images: no camera topic in its bag
+    plain = tmp_path / "plain"
+    run = amphi("run", str(CONFIG / "images_triangle.yaml"), "--duration", "0.1", "--record", str(plain),
+                "--run-dir", str(tmp_path / "run2"), "--domain-id", str(pick_domain_id()), "--allow-no-formation",
+                timeout=200)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert not [t.name for t in bag_info(plain).topics if "image_rect" in t.name or "camera_info" in t.name]

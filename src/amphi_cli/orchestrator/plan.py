@@ -61,6 +61,7 @@ class RunOptions:
     discovery_range: str = "LOCALHOST"
     ready_timeout_s: float = 60.0
     record: str | None = None  # bag directory (amphi run --record DIR)
+    record_images: bool = False  # image sensing: the bag also holds the camera images (amphi run --record-images)
     restart: bool | None = None  # restart a robot process that dies mid-run (None: on in realtime, off in lockstep)
     max_restarts: int = 3  # per robot, with exponential backoff (RESTART_BACKOFF_S, doubled each time)
     realtime_factor: float = 1.0  # realtime mode: sim seconds per wall second
@@ -221,6 +222,8 @@ def _check_process_options(opts: RunOptions) -> None:
     if opts.single_process and opts.robots_per_process != 1:
         raise CliError("--single-process: the sim hosts every robot node; leave out --robots-per-process")
     output_dir(opts.record, "--record", new=True)
+    if opts.record_images and opts.record is None:
+        raise CliError("--record-images: records into the bag of --record DIR; give --record too")
     output_file(opts.json_file, "--json")
     output_dir(opts.run_dir, "--run-dir")
     if opts.live_wait and opts.live is None:
@@ -332,9 +335,12 @@ def _plan_children(opts: RunOptions, sc: Scenario, run_dir: Path, scenario_file:
         # first /clock would be stamped 0 otherwise: "Start 1970-01-01, Duration 1.8e9 s")
         params = write_params(run_dir / "params" / f"{RECORDER_CHILD}.yaml", topics.recorder_node(),
                               recorder_params(str(Path(opts.record).resolve()), scenario_file, opts.mode,
-                                              use_sim_time=not wall_clock(opts.mode, opts.realtime_factor)))
+                                              use_sim_time=not wall_clock(opts.mode, opts.realtime_factor),
+                                              images=opts.record_images))
+        # a recorder of the images reads them as the perception nodes do (over shared memory, docs/reliability.md)
         children.append(ChildSpec(RECORDER_CHILD, topics.recorder_node(), [python, *recorder_command(params)[1:]],
-                                  run_dir / "logs" / f"{RECORDER_CHILD}.log"))
+                                  run_dir / "logs" / f"{RECORDER_CHILD}.log",
+                                  env=dict(readers_env or {}) if opts.record_images else {}))
     return children
 
 
@@ -346,6 +352,8 @@ def prepare(opts: RunOptions, base_env: Mapping[str, str] | None = None,
     sc = resolve_scenario(opts)
     _check_fleet_size(opts, sc)
     check_recording(sc)  # the sim node keeps the whole trajectory: refused here, before any process starts
+    if opts.record_images and not sc.sensing.spec.images:
+        raise CliError(f"--record-images: {sc.name} senses with {sc.sensing.mode!r}, not images: no cameras to record")
     env0 = dict(os.environ if base_env is None else base_env)
     run_dir = _make_run_dir(opts, sc)
     scenario_file = write_scenario(sc, run_dir / "scenario.yaml", opts.allow_gamma_above_bound)
