@@ -43,7 +43,7 @@ from amphi_ros.executor import make_executor, profile_path, profiled
 from amphi_ros.node_fini import destroy_node
 from amphi_ros.params import MODES
 from amphi_ros.robot_node import RobotNode
-from amphi_ros.runtime import shutdown_rclpy, spin_until_finished
+from amphi_ros.runtime import notify_interrupted, shutdown_rclpy, spin_until_finished
 
 PROFILE_NAME = "fleet_host"  # AMPHI_PROFILE_DIR: <dir>/fleet_host_<first id>.prof
 
@@ -142,6 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         finishing = nodes[:1] if opts.sim else nodes
         return profiled(lambda: spin_until_finished(executor, finishing), path)  # type: ignore[arg-type]
     except (KeyboardInterrupt, ExternalShutdownException):
+        for node in nodes:
+            notify_interrupted(node)  # the sim writes what it has run
         return 0
     except Exception:
         if not rclpy.ok():  # a publish that raced the shutdown of the context by SIGINT/SIGTERM

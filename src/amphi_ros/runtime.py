@@ -98,6 +98,7 @@ def run_node(make: Callable[[], Node], argv: Sequence[str] | None) -> int:
         return status
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 0
+        notify_interrupted(node)
         return status
     except Exception:
         if not rclpy.ok():  # e.g. a publish that raced the shutdown of the context by SIGINT/SIGTERM
@@ -106,6 +107,16 @@ def run_node(make: Callable[[], Node], argv: Sequence[str] | None) -> int:
         raise
     finally:
         _bounded_teardown(executor, node, status)
+
+
+def notify_interrupted(node: Node | None) -> None:
+    """A node's own ``interrupted()`` on SIGINT/SIGTERM, if it has one (the sim writes what it has run)."""
+    hook = getattr(node, "interrupted", None)
+    if callable(hook):
+        try:
+            hook()
+        except Exception as exc:  # the exit must go on: say why the outputs are missing
+            print(f"warning: could not write the outputs of the interrupted run: {exc}", file=sys.stderr)
 
 
 TEARDOWN_TIMEOUT_S = 1.5  # wall s the DDS teardown may take (inside the 2 s before a supervisor escalates to SIGTERM)

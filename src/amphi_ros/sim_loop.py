@@ -365,26 +365,36 @@ class SimLoop:
                     for b, first in enumerate(self.robot_first.tolist())]
         return bool(np.all(self.robot_events == np.array(expected, dtype=np.int64)))
 
-    def result(self) -> RunResult:
-        """The run so far. Command messages: realtime, the ``cmd_vel`` accepted; lockstep, what event-driven
-        actuation sends for these commands (the handshake's one per sample is in the robots' diagnostics)."""
-        if self._sends is not None:
-            messages, changes = self._sends.messages(self._integrated), self._sends.changes.copy()
-        else:
-            messages, changes = self.commands.copy(), self.command_changes.copy()
-        return RunResult(self.scenario, self.positions, self.events, self.changes, yaws=self.yaws,
-                         command_messages=messages, command_changes=changes)
+    @property
+    def integrated(self) -> int:
+        """Samples integrated so far (N once the run is through)."""
+        return self._integrated
 
-    def summary(self, events_complete: bool, intruders: list[str]) -> RunSummary:
-        """The run's summary with the sim's extras (docs/ros_protocol.md "Lockstep")."""
+    def result(self, samples: int | None = None) -> RunResult:
+        """The run over its first ``samples`` samples (default: all N; an interrupted run: ``integrated``). Command
+        messages: realtime, the ``cmd_vel`` accepted; lockstep, what event-driven actuation sends for these commands
+        (the handshake's one per sample is in the robots' diagnostics)."""
+        K = self.N if samples is None else samples
+        if self._sends is not None:
+            messages, cmd_changes = self._sends.messages(self._integrated), self._sends.changes.copy()
+        else:
+            messages, cmd_changes = self.commands.copy(), self.command_changes.copy()
+        changes = self.changes if samples is None else [c for c in self.changes if c.start < K]
+        return RunResult(self.scenario, self.positions[:K + 1], self.events[:K], changes, yaws=self.yaws[:K + 1],
+                         command_messages=messages, command_changes=cmd_changes)
+
+    def summary(self, events_complete: bool, intruders: list[str], samples: int | None = None) -> RunSummary:
+        """The run's summary with the sim's extras (docs/ros_protocol.md "Lockstep"), over its first ``samples``
+        samples (default: all)."""
         sc = self.scenario
-        summary = self.result().summary
+        summary = self.result(samples).summary
         ids = [str(sc.ids[i]) for i in self.controlled]
-        sim_s = self.N * sc.dt
+        sim_s = (self.N if samples is None else samples) * sc.dt
+        wall = self.wall_elapsed if self.wall_elapsed > 0 else time.perf_counter() - self.wall_start
         summary.extra.update({
             "mode": self.mode,
-            "wall_time_s": round(self.wall_elapsed, 3),
-            "sim_per_wall": round(sim_s / self.wall_elapsed, 2) if self.wall_elapsed > 0 else None,
+            "wall_time_s": round(wall, 3),
+            "sim_per_wall": round(sim_s / wall, 2) if wall > 0 else None,
             "events_complete": events_complete,
             "rejected_inputs": self.rejects.as_dict(),
         })

@@ -4,7 +4,8 @@
 
 The state and the stepping rules are ``amphi_ros.sim_loop.SimLoop`` (ROS-free, the batch engine's calls in its order);
 this module moves messages. At the end it writes ``<run_dir>/summary.json``, ``positions.npy`` (N+1, n, 3) and
-``events.npy`` (N, m) (``amphi_formation.result``) and exits 0.
+``events.npy`` (N, m) (``amphi_formation.result``) and exits 0; on SIGINT/SIGTERM after the start, the same files
+over the K samples it integrated (``summary.extra.interrupted_at_sample`` = K).
 """
 
 from __future__ import annotations
@@ -381,11 +382,24 @@ class SimNode(Node):
         self._publish_status()
         self.finished = True
 
-    def write_outputs(self, events_complete: bool = True) -> Path:
-        """summary.json, positions.npy, events.npy in ``run_dir``; returns the summary path."""
-        result = self.loop.result()
-        result.summary = self.loop.summary(events_complete, self.intruders())
+    def write_outputs(self, events_complete: bool = True, samples: int | None = None) -> Path:
+        """summary.json, positions.npy, events.npy in ``run_dir`` over the first ``samples`` samples (default: the
+        whole run); returns the summary path."""
+        result = self.loop.result(samples)
+        result.summary = self.loop.summary(events_complete, self.intruders(), samples)
+        if samples is not None:
+            result.summary.extra["interrupted_at_sample"] = samples
         return result.save(self.run_dir)
+
+    def interrupted(self) -> None:
+        """SIGINT/SIGTERM: a run that had started leaves the outputs of the samples it integrated (nothing lost on
+        Ctrl-C; ``amphi run`` prints their table); ``summary.extra.interrupted_at_sample`` says where it stopped."""
+        loop = self.loop
+        if self.finished or loop.state not in (RUNNING, FINISHING) or loop.integrated == 0:
+            return
+        path = self.write_outputs(events_complete=False, samples=loop.integrated)
+        print(f"sim: interrupted after {loop.integrated} of {loop.N} samples; wrote {path} and the trajectory so far",
+              file=sys.stderr)
 
     # ---- diagnostics ----------------------------------------------------------------------------------------
     def _watch_poses(self) -> None:

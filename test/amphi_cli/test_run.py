@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -228,6 +229,27 @@ def test_signal_stops_every_child_within_5_s(tmp_path: Path, sig: signal.Signals
     assert children_s <= 5.0 and exit_s <= 5.0
     assert f"interrupted by {sig.name}" in err.read_text()
     assert owned_shm_left(run_dir) == []
+
+
+def test_an_interrupted_run_leaves_the_samples_it_ran(tmp_path: Path) -> None:
+    # nothing lost on Ctrl-C: the sim writes the samples it integrated, amphi run prints their table and --json
+    out_json = tmp_path / "summary.json"
+    with background_run(tmp_path, "paper_tuned.yaml", "--duration", str(LONG_S), "--json", str(out_json)) \
+            as (proc, run_dir, err):
+        def progressed() -> bool:  # a progress line past the start (one every 5 s without a terminal)
+            times = re.findall(r"^sim t = ([0-9.]+) /", err.read_text(), re.MULTILINE)
+            return bool(times) and float(times[-1]) > 0.0
+        wait_for(progressed, 60.0, "a progress line past sample 0", proc, err)
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=10)
+    assert rc == 130, err.read_text()
+    summary = RunSummary.from_dict(json.loads(out_json.read_text()))
+    k = summary.extra["interrupted_at_sample"]
+    assert 0 < k < round(LONG_S / summary.dt) and summary.samples == k, summary.extra
+    assert f"the table covers the {k} samples run before the interrupt" in err.read_text()
+    positions = np.load(run_dir / "positions.npy")
+    batch = run_batch(load(str(CONFIG / "paper_tuned.yaml"), [f"duration={k * summary.dt!r}"]), trajectory=True)
+    assert batch.samples == k and np.array_equal(positions, batch.trajectory())  # lockstep: the batch engine's bits
 
 
 # ------------------------------------------------------------------------------- (c) a child dies

@@ -143,6 +143,8 @@ def run(opts: RunOptions, out: IO[str] | None = None, err: IO[str] | None = None
             progress.finish_line()
             removed = _stop_everything(plan, sup, mon, outcome, err)
             _report_stop(opts, sup, sigs, outcome, removed, err)
+            if sigs.received is not None and outcome.summary is None:
+                outcome.summary = _interrupted_summary(plan, opts, out, err)
     return outcome
 
 
@@ -266,6 +268,29 @@ def _report_stop(opts: RunOptions, sup: Supervisor, sigs: _Signals, outcome: Run
         outcome.exit_code = EXIT_SIGNAL_BASE + int(sigs.received)
         say(err, f"amphi run: interrupted by {sigs.received.name}: stopped "
                  f"{', '.join(c.name for c in sup.children)}; exit status {outcome.exit_code}")
+
+
+def _interrupted_summary(plan: RunPlan, opts: RunOptions, out: IO[str], err: IO[str]) -> RunSummary | None:
+    """An interrupted run's table and ``--json``: the samples the sim had integrated, which it writes on SIGINT
+    (``SimNode.interrupted``); None if it wrote nothing (interrupted before the start, or killed)."""
+    try:
+        summary = read_summary(plan.run_dir)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    samples = summary.extra.get("interrupted_at_sample")
+    if not isinstance(samples, int):
+        return None
+    summary.extra["run_dir"] = str(plan.run_dir)
+    summary.extra["domain_id"] = plan.domain_id
+    out.write(format_table(summary) + "\n")
+    out.flush()
+    if opts.json_file:
+        Path(opts.json_file).write_text(summary.to_json())
+    sc = plan.scenario
+    say(err, f"amphi run: the table covers the {samples} samples run before the interrupt ({samples * sc.dt:g} of "
+             f"{sc.samples * sc.dt:g} s; events may be missing); {plan.run_dir} holds them (summary.json, "
+             "positions.npy)")
+    return summary
 
 
 def _recording_report(opts: RunOptions, lost: tuple[float, str], err: IO[str]) -> dict[str, Any]:
