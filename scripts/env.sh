@@ -40,7 +40,8 @@ _amphi_env() {
     "$python_bin" -m venv "${venv_flags[@]}" "$venv" || { echo "amphi: cannot create $venv" >&2; return 1; }
   fi
   if [ ! -f "$stamp" ] || [ "$here/pyproject.toml" -nt "$stamp" ] || [ "$(cat "$stamp")" != "$ros" ]; then
-    echo "amphi: installing amphi[$extras] and its dependencies into $venv" >&2
+    echo "amphi: installing amphi[$extras] and its dependencies into $venv (about a minute, pip -q: quiet" \
+      "until it is done)" >&2
     "$venv/bin/python" -m pip install -q --disable-pip-version-check -e "$here[$extras]" 2>&1 \
       | grep -v "^WARNING: Location"
     [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "amphi: pip install failed" >&2; return 1; }
