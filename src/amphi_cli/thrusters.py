@@ -13,12 +13,22 @@ import argparse
 import shutil
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from amphi_cli.common import CliError
 from amphi_cli.nodes import _prepare_dir, _resolve, _set_environment
 from amphi_cli.run import add_discovery_range
 from amphi_formation.heartbeat import DEFAULT_HEARTBEAT_S, DEFAULT_WATCHDOG_S, WATCHDOG_PER_HEARTBEAT
+
+if TYPE_CHECKING:
+    from amphi_formation.fields import ScenarioError
+
+MAX_BAUD = 4_000_000  # the highest standard rate pyserial knows (serial.Serial.BAUDRATES)
+OPTION_OF_PARAM = {"period_s": "--period", "watchdog_s": "--watchdog", "port": "--port", "baudrate": "--baud",
+                   "robot_id": "--id", "scenario_file": "--scenario"}
+"""The node's parameter -> the option that sets it, so that its errors name what the user typed."""
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -45,11 +55,38 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=run_thrusters, mode="realtime", allow_gamma_above_bound=True)
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """CliError naming the option if --period, --watchdog, --baud or --port is unusable: before anything is
+    written, opened or printed (the node would otherwise find it only after rclpy.init and the banner)."""
+    from amphi_formation.fields import ScenarioError
+    from amphi_thrusters.layer import ThrusterOptions
+
+    try:
+        ThrusterOptions(float(args.period), float(args.watchdog), bool(args.arm)).validate()
+    except ScenarioError as exc:
+        raise CliError(option_message(exc)) from None
+    if not 0 < args.baud <= MAX_BAUD:
+        raise CliError(f"--baud: expected a rate in 1..{MAX_BAUD} (e.g. 115200), got {args.baud}")
+    if not args.port:
+        raise CliError("--port: expected a serial device, e.g. /dev/ttyTHS1")
+    if not Path(args.port).exists():
+        raise CliError(f"--port {args.port}: no such device")
+
+
+def option_message(exc: ScenarioError) -> str:
+    """A node's ``ScenarioError`` on one of its parameters, reworded with the option that sets it."""
+    option = OPTION_OF_PARAM.get(exc.field)
+    if option is None:
+        return str(exc)
+    return exc.reason if exc.reason.startswith(option) else f"{option}: {exc.reason}"
+
+
 def run_thrusters(args: argparse.Namespace) -> int:
     from amphi_cli.orchestrator.plan import write_scenario  # imported here: `amphi thrusters --help` loads no rclpy
     from amphi_msgs_py import topics
     from amphi_ros.params import ANY_NODE, write_params
 
+    check_options(args)
     sc = _resolve(args)
     rid = args.robot_id
     if rid not in sc.ids:
@@ -67,11 +104,29 @@ def run_thrusters(args: argparse.Namespace) -> int:
         # realtime (its default mode): no shared-memory port, so a robot node frozen inside its mutex cannot hold up
         # the stops sent from this host (docs/reliability.md "A frozen robot and shared memory")
         _set_environment(args, directory)
-        print(f"amphi thrusters: robot {rid} of {sc.name} on {args.port}, "
-              f"{'ARMED' if args.arm else 'disarmed (no --arm)'}", file=sys.stderr)
-        from amphi_thrusters.node import main as thrusters_main
+        banner = f"amphi thrusters: robot {rid} of {sc.name} on {args.port}, " \
+                 f"{'ARMED' if args.arm else 'disarmed (no --arm)'}"
+        from amphi_ros.runtime import run_node
 
-        return thrusters_main(["amphi-thrusters", "--ros-args", "--params-file", str(params),
-                               "-r", f"__ns:={topics.robot_namespace(rid)}", *getattr(args, "ros_args", [])])
+        return run_node(_announced(banner), ["amphi-thrusters", "--ros-args", "--params-file", str(params),
+                                             "-r", f"__ns:={topics.robot_namespace(rid)}",
+                                             *getattr(args, "ros_args", [])])
     finally:
         shutil.rmtree(directory, ignore_errors=True)
+
+
+def _announced(banner: str) -> Callable[[], Any]:
+    """The node's factory: the banner once the node stands (its port open), a failure as this command's one-line
+    CliError instead (run_node lets it through, after its teardown)."""
+    from amphi_formation.fields import ScenarioError
+    from amphi_thrusters.node import ThrusterNode
+
+    def make() -> Any:
+        try:
+            node = ThrusterNode()
+        except ScenarioError as exc:
+            raise CliError(option_message(exc)) from None
+        print(banner, file=sys.stderr)
+        return node
+
+    return make

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistStamped
@@ -158,3 +159,29 @@ def test_bad_port_and_a_type_without_thrusters_are_one_line_errors() -> None:
     out = subprocess.run([*amphi, "--scenario", DRAG, "--id", "1", "--port", "/nonexistent/tty"], env=env,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "port" in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize(("option", "value", "line"), [
+    ("--watchdog", "0.01", "amphi: error: --watchdog: must be at least two control periods (0.04 s), got 0.01"),
+    ("--watchdog", "nan", "amphi: error: --watchdog: must be at least two control periods"),
+    ("--period", "0", "amphi: error: --period: must be in [0.001, 1] s, got 0"),
+    ("--baud", "-5", "amphi: error: --baud: expected a rate in 1..4000000"),
+    ("--baud", "0", "amphi: error: --baud: expected a rate in 1..4000000"),
+])
+def test_a_bad_option_is_one_line_naming_it_and_opens_nothing(option: str, value: str, line: str) -> None:
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(REPO / "src"))
+    with FakeMotorController(4, 3.0) as fake:
+        out = subprocess.run([sys.executable, "-m", "amphi_cli.main", "thrusters", "--scenario", DRAG, "--id", "1",
+                              "--port", fake.port, option, value], env=env, capture_output=True, text=True,
+                             timeout=60)
+        time.sleep(0.1)  # a frame written before the exit would have arrived by now
+        assert out.returncode == 2 and out.stderr.startswith(line) and out.stderr.count("\n") == 1, out.stderr
+        assert fake.snapshot() == []
+
+
+def test_a_port_that_is_no_serial_device_is_one_line_without_the_banner() -> None:
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONPATH=str(REPO / "src"))
+    out = subprocess.run([sys.executable, "-m", "amphi_cli.main", "thrusters", "--scenario", DRAG, "--id", "1",
+                          "--port", "/dev/null"], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert out.stderr.startswith("amphi: error: --port /dev/null: cannot open the serial port"), out.stderr
