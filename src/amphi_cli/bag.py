@@ -17,6 +17,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     fix = sub.add_parser("repair", help="make a bag whose recorder was killed readable; rebuild metadata.yaml")
     fix.add_argument("bag", help="bag directory (no recorder may be writing it)")
     fix.set_defaults(func=run_repair)
+    sub.metavar = "{" + ",".join(sub.choices) + "}"  # argparse's usage spelling, not the dest, in "required: …"
 
 
 def bag_dir(path: str) -> Path:

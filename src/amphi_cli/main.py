@@ -67,9 +67,26 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
-        hint = f"amphi {self.prog.split()[-1]} --help" if self.prog != "amphi" else "amphi --help"
-        say_error(f"{message} (see {hint})")
+        say_error(f"{message} (see {self.prog} --help)")  # prog is the whole path: "amphi bag info"
         raise SystemExit(EXIT_USAGE)
+
+    def parse_args(self, args: Sequence[str] | None = None,  # type: ignore[override]
+                   namespace: argparse.Namespace | None = None) -> argparse.Namespace:
+        # argparse reports unknown arguments from the top parser; the subcommand that got them has the help
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            _chosen(self, parsed).error(f"unrecognized arguments: {' '.join(extras)}")
+        return parsed
+
+
+def _chosen(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The innermost (sub)command parser ``args`` went through (``amphi bag info``'s for ``amphi bag info X``)."""
+    for action in parser._actions:  # argparse offers no public view of a parser's subparsers
+        if isinstance(action, argparse._SubParsersAction):
+            sub = action.choices.get(getattr(args, action.dest or "", None) or "")
+            if sub is not None:
+                return _chosen(sub, args)
+    return parser
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:

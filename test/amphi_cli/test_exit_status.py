@@ -59,6 +59,23 @@ def test_a_message_with_newlines_stays_one_line(capsys: pytest.CaptureFixture[st
     assert "a\\nb\\x1b[31m" in line and len(line) <= main_module.MAX_MESSAGE_CHARS + len("amphi: error: ")
 
 
+@pytest.mark.parametrize(("argv", "hint"), [
+    (["bag", "info"], "amphi bag info --help"),
+    (["bag", "repair"], "amphi bag repair --help"),
+    (["bag"], "amphi bag --help"),
+    (["bag", "info", "B", "--bogus"], "amphi bag info --help"),
+    (["check", "S.yaml", "--bogus"], "amphi check --help"),
+    (["stop", "--bogus"], "amphi stop --help"),
+    (["report"], "amphi report --help"),
+    (["--bogus"], "amphi --help"),
+])
+def test_a_usage_error_points_at_the_help_of_its_own_command(capsys: pytest.CaptureFixture[str], argv: list[str],
+                                                             hint: str) -> None:
+    assert main(argv) == EXIT_USAGE
+    line = one_line(capsys.readouterr().err)
+    assert line.startswith("amphi: error: ") and line.endswith(f"(see {hint})") and "bag_command" not in line, line
+
+
 @pytest.mark.parametrize(("scenario", "sets", "flag", "code"), [
     ("crossing.yaml", {"apf.variant": "printed"}, "--allow-contact", EXIT_CONTACT),
     ("paper_fig8.yaml", {"duration": 2.0}, "--allow-no-formation", EXIT_NO_FORMATION),
