@@ -30,8 +30,29 @@ def bag_dir(path: str) -> Path:
     if not bag.is_dir():
         raise CliError(f"{bag}: not a bag directory ({'not a directory' if bag.exists() else 'no such directory'})")
     if not ((bag / METADATA_NAME).is_file() or any(bag.glob("*.mcap")) or (bag / STAGING_NAME).is_dir()):
-        raise CliError(f"{bag}: not a bag (no {METADATA_NAME}, no .mcap files, no unfinished {STAGING_NAME}/)")
+        raise CliError(f"{bag}: not a bag (no {METADATA_NAME}, no .mcap files, no unfinished {STAGING_NAME}/)"
+                       + run_dir_hint(bag))
     return bag
+
+
+def run_dir_hint(folder: Path) -> str:
+    """Where the bag is, if ``folder`` is a run directory (``amphi run --run-dir``: summary.json) and not a bag."""
+    if not (folder / "summary.json").is_file():
+        return ""
+    recorded = _recorded_bag(folder)
+    where = f"its bag is {recorded}" if recorded else "its bag, if it was recorded, is the directory given to --record"
+    return f"; it is an amphi run directory (summary.json): amphi run printed its summary table, and {where}"
+
+
+def _recorded_bag(run_dir: Path) -> str:
+    """The bag_dir of the run's params/recorder.yaml (``amphi run --record``), "" if there is none."""
+    import yaml
+
+    try:
+        params = yaml.safe_load((run_dir / "params" / "recorder.yaml").read_text(encoding="utf-8"))
+        return next(str(v["ros__parameters"]["bag_dir"]) for v in params.values())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError, KeyError, TypeError, StopIteration):
+        return ""  # not recorded, or a file not of amphi run: the generic hint
 
 
 def run_info(args: argparse.Namespace) -> int:

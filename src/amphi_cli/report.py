@@ -25,10 +25,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    from amphi_cli.bag import bag_dir
     from amphi_cli.bagrun import load_run  # imported here: `amphi report --help` loads no numpy or yaml
     from amphi_formation.metrics import format_table
 
-    bag = Path(args.bag)
+    bag = bag_dir(args.bag)  # first: a run directory is no bag, and no repair makes it one
     output_file(args.json, "--json")
     out = None if args.no_plots else output_dir(args.out, "--out")
     result = load_run(bag)

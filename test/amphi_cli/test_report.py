@@ -189,3 +189,34 @@ def test_bag_without_scenario_is_a_one_line_error(tmp_path: Path, capsys: pytest
     assert main(["report", str(tmp_path / "missing")]) == 2
     assert main(["bag", "info", str(tmp_path / "missing")]) == 2
     assert main(["bag", "repair", str(tmp_path / "missing")]) == 2
+
+
+@pytest.mark.parametrize("recorded", [False, True])
+def test_a_run_directory_is_no_bag_and_says_where_its_bag_is(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                             recorded: bool) -> None:
+    """What `amphi run --run-dir D` leaves: summary.json, positions.npy, logs/, no bag files; no repair helps."""
+    run_dir = tmp_path / "run1"
+    (run_dir / "logs").mkdir(parents=True)
+    (run_dir / "summary.json").write_text("{}")
+    (run_dir / "positions.npy").write_bytes(b"")
+    if recorded:
+        (run_dir / "params").mkdir()
+        (run_dir / "params" / "recorder.yaml").write_text(yaml.safe_dump(
+            {topics.recorder_node(): {"ros__parameters": {"bag_dir": str(tmp_path / "the_bag")}}}))
+    before = sorted(p.name for p in run_dir.rglob("*"))
+    for argv in (["report", str(run_dir)], ["bag", "info", str(run_dir)], ["bag", "repair", str(run_dir)]):
+        assert main(argv) == 2
+        line = capsys.readouterr().err
+        assert line.count("\n") == 1 and f"{run_dir}: not a bag" in line and "repair" not in line, line
+        assert "amphi run printed its summary table" in line, line
+        assert (f"its bag is {tmp_path / 'the_bag'}" if recorded else "given to --record") in line, line
+    assert sorted(p.name for p in run_dir.rglob("*")) == before  # no report/ folder, nothing repaired
+
+
+def test_only_bag_files_without_metadata_suggest_a_repair(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "bag_0.mcap").write_bytes(b"")
+    assert main(["report", str(bag)]) == 2
+    line = capsys.readouterr().err
+    assert line.count("\n") == 1 and line.endswith(f"metadata.yaml does not exist (amphi bag repair {bag})\n"), line

@@ -199,7 +199,7 @@ def load_metadata(bag: Path) -> dict[str, Any]:
     try:
         document = yaml.load(path.read_text(encoding="utf-8"), Loader=_Loader)
     except FileNotFoundError:
-        msg = f"{path} does not exist (run repair to rebuild it)"
+        msg = f"{path} does not exist"  # the callers name the repair command with its bag
         raise MetadataError(msg) from None
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         msg = f"{path} is not readable: {exc}"
