@@ -130,6 +130,13 @@ SIM_TIME_NOTE = ("sim time (seconds since the run's start, t0 = 0): the tools sh
                  "the clock they count from")
 
 
+def _clock(info: BagInfo) -> str:
+    """What the receive times count (a bag with messages): sim time, else the recording host's system clock."""
+    if info.end_ns < SIM_TIME_BEFORE_NS:
+        return SIM_TIME_NOTE
+    return "system time" + ("" if any(x.name == "/clock" for x in info.topics) else " (no /clock topic)")
+
+
 def _size(size: int) -> str:
     value = float(size)
     for unit in ("B", "KiB", "MiB", "GiB"):
@@ -163,7 +170,7 @@ def format_bag_info(info: BagInfo) -> str:
         *_block("Duration:", [f"{info.duration_ns / 1e9:.9f}s"]),
         *_block("Start:", [_stamp(info.start_ns)] if info.message_count else []),
         *_block("End:", [_stamp(info.end_ns)] if info.message_count else []),
-        *_block("Clock:", [SIM_TIME_NOTE] if info.message_count and info.end_ns < SIM_TIME_BEFORE_NS else []),
+        *(_block("Clock:", [_clock(info)]) if info.message_count else []),
         *_block("Messages:", [str(info.message_count)]),
         *_block(
             "Topic information:",

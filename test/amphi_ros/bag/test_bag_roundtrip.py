@@ -174,6 +174,25 @@ def test_empty_bag_has_one_file_declaring_all_topics(tmp_path: Path) -> None:
     assert "Messages:          0" in format_bag_info(info)
 
 
+@pytest.mark.parametrize(("first_ns", "clock"), [
+    (BASE_NS, "system time (no /clock topic)"),  # a realtime run at 1x: receive times of the system clock
+    (1_000_000_000, "sim time (seconds since the run's start"),  # lockstep: sim time from t0 = 0
+])
+def test_clock_line_says_what_the_times_count(tmp_path: Path, first_ns: int, clock: str) -> None:
+    (pose,) = [x for x in SAMPLES if x.spec.name == "/robot1/pose"]
+    with BagWriter(tmp_path / "bag", [pose.spec], {}) as writer:
+        for i in range(3):
+            writer.write(pose.spec.name, first_ns + i * 1_000_000, pose.cdr(i))
+    text = format_bag_info(bag_info(tmp_path / "bag"))
+    (line,) = [x for x in text.splitlines() if x.startswith("Clock:")]
+    assert line.startswith(f"{'Clock:':<19}{clock}"), text
+
+
+def test_an_empty_bag_has_no_empty_clock_line(tmp_path: Path) -> None:
+    BagWriter(tmp_path / "empty", [x.spec for x in SAMPLES], {}).close()
+    assert "Clock:" not in format_bag_info(bag_info(tmp_path / "empty"))
+
+
 def test_bag_is_readable_while_being_written(tmp_path: Path) -> None:
     sample = SAMPLES[6]
     with BagWriter(tmp_path / "live", [sample.spec], {}) as writer:
