@@ -44,6 +44,14 @@ def parse_delay(text: str) -> float:
     return value
 
 
+def check_seconds(args: argparse.Namespace, *options: str) -> None:
+    """CliError for a negative or NaN duration option (``--timeout``, ``--wait``): before anything is published."""
+    for option in options:
+        value = getattr(args, option.removeprefix("--"))
+        if not value >= 0:  # NaN too; inf is allowed: wait for ever
+            raise CliError(f"{option}: must be >= 0 s, got {value:g}")
+
+
 def _network(p: argparse.ArgumentParser) -> None:
     p.add_argument("--domain-id", type=int, metavar="N", help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else 0)")
     add_discovery_range(p)
@@ -150,6 +158,7 @@ def run_start(args: argparse.Namespace) -> int:
     from amphi_msgs_py import topics
     from amphi_msgs_py.convert import start_msg, stop_from_msg, stop_msg
 
+    check_seconds(args, "--timeout")
     sc = load(args.scenario, args.set)
     delay = parse_delay(args.delay)
     ros = _Ros(args.domain_id, args.discovery_range)
@@ -221,6 +230,7 @@ def run_stop(args: argparse.Namespace) -> int:
 
     from amphi_msgs_py.convert import stop_msg
 
+    check_seconds(args, "--timeout", "--wait")
     ros = _Ros(args.domain_id, args.discovery_range)
     try:
         stamp = time.time_ns()

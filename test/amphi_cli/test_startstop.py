@@ -16,7 +16,9 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 
+from amphi_cli import startstop
 from amphi_cli.common import CliError, stop_processes
+from amphi_cli.main import main
 from amphi_cli.orchestrator.dds import pick_domain_id
 from amphi_cli.startstop import parse_delay
 from amphi_msgs_py import qos, topics
@@ -30,6 +32,23 @@ def test_parse_delay() -> None:
     for bad in ("soon", "-2s", "2h", "7200"):
         with pytest.raises(CliError, match="--in"):
             parse_delay(bad)
+
+
+@pytest.mark.parametrize("argv", [
+    ["stop", "--timeout", "-1"], ["stop", "--timeout", "nan"], ["stop", "--wait", "-0.5"], ["stop", "--wait", "nan"],
+    ["start", str(CONFIG / "paper_fig8.yaml"), "--timeout", "-1"],
+    ["start", str(CONFIG / "paper_fig8.yaml"), "--timeout", "nan"],
+])
+def test_a_negative_or_nan_duration_is_refused_before_anything_is_published(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], argv: list[str]) -> None:
+    def no_ros(*args: object) -> None:
+        raise AssertionError("a ROS node was made: the stop or start would have been published")
+
+    monkeypatch.setattr(startstop, "_Ros", no_ros)
+    assert main([*argv, "--domain-id", "162"]) == 2
+    err = capsys.readouterr().err
+    option = argv[-2]
+    assert err.startswith(f"amphi: error: {option}: must be >= 0 s, got {argv[-1]}") and err.count("\n") == 1, err
 
 
 def test_realtime_robots_and_plant_only_sim_started_by_amphi_start(tmp_path: Path) -> None:
