@@ -169,7 +169,7 @@ def _scenario_cases() -> list[tuple[Any, ...]]:
         ("nul-bytes", "bytes", lambda d: _file(d, tuned(d).replace("name:", "\x00\x00name:")), 2, "YAML"),
         ("dev-zero", "size", lambda d: "/dev/zero", 2, "larger than"),
         ("list-50MB", "size", lambda d: _file(d, "robots:\n" + "  - 1\n" * 9_000_000), 2, "larger than"),
-        ("empty-file", "bytes", lambda d: _file(d, ""), 2, "required"),
+        ("empty-file", "bytes", lambda d: _file(d, ""), 2, "the file is empty"),
         ("a-directory", "bytes", lambda d: str(d), 2, "cannot read"),
         ("missing-file", "bytes", lambda d: str(d / "nope.yaml"), 2, "cannot read"),
         ("nested-block-10000", "yaml", lambda d: _file(d, _with(tuned(d), "description", "\n  " + "- " * 10_000

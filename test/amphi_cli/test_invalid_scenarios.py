@@ -119,6 +119,15 @@ def test_missing_file_and_bad_set(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert main(["simulate", str(CONFIG / "paper_tuned.yaml"), "--sweep", "trigger.sigma=a:b"]) == 2
 
 
+@pytest.mark.parametrize("text", ["", "# a scenario, some day\n", "---\n"])
+def test_an_empty_file_says_it_is_empty(tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str) -> None:
+    path = tmp_path / "EMPTY.yaml"
+    path.write_text(text)
+    assert main(["check", str(path)]) == 2
+    assert capsys.readouterr().err == f"amphi: error: {path}: the file is empty (a scenario is a YAML mapping: " \
+                                      "docs/design.md §12)\n"
+
+
 def test_real_process_prints_no_traceback(tmp_path: Path) -> None:
     bad = write(tmp_path, mutate("apf.d0", 0.1))
     proc = subprocess.run([sys.executable, "-m", "amphi_cli.main", "simulate", str(bad)], capture_output=True,

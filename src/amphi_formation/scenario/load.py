@@ -34,7 +34,10 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
 def parse_scenario(text: str, overrides: Mapping[str, Any] | None = None, source: str = "") -> Scenario:
     """Validate scenario YAML text (see ``load_scenario``); the YAML is read within ``amphi_formation.limits``."""
     raw = load_yaml(text)
-    raw = mapping(raw, "scenario") if raw is not None else {}
+    if raw is None:  # no document (empty, only comments): say so, not "omega: required"
+        raise ScenarioError(source or "scenario", "the file is empty (a scenario is a YAML mapping: "
+                                                  "docs/design.md §12)")
+    raw = mapping(raw, "scenario")
     for key, value in (overrides or {}).items():
         apply_override(raw, key, value)
     return from_dict(raw, source)
