@@ -65,6 +65,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
 """command -> (the module that registers it, its one-line help)."""
 
 
+TRAILING_POSITIONALS = "trailing_positionals"
+"""``set_defaults(trailing_positionals=DEST)``: the command's list positional DEST also takes the positionals given
+after its options."""
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         say_error(f"{message} (see {self.prog} --help)")  # prog is the whole path: "amphi bag info"
@@ -75,7 +80,14 @@ class _Parser(argparse.ArgumentParser):
         # argparse reports unknown arguments from the top parser; the subcommand that got them has the help
         parsed, extras = self.parse_known_args(args, namespace)
         if extras:
-            _chosen(self, parsed).error(f"unrecognized arguments: {' '.join(extras)}")
+            chosen = _chosen(self, parsed)
+            # argparse fills a list positional before the options that follow it ("record BAG --scenario S /clock"
+            # leaves /clock over): a command that names such a list takes what is left of its positionals
+            dest = chosen.get_default(TRAILING_POSITIONALS)
+            if dest and not any(e.startswith("-") for e in extras):
+                setattr(parsed, dest, [*getattr(parsed, dest), *extras])
+                return parsed
+            chosen.error(f"unrecognized arguments: {' '.join(extras)}")
         return parsed
 
 

@@ -42,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="close a storage file every S seconds: what a crash can lose (default 1)")
     p.add_argument("--discovery-timeout", type=float, default=10.0, metavar="S",
                    help="without --scenario: how long to wait for the topics' publishers (default 10)")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, trailing_positionals="topics")  # amphi_cli.main.TRAILING_POSITIONALS
 
 
 def run(args: argparse.Namespace) -> int:

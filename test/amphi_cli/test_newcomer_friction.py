@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from amphi_cli import orchestrator
 from amphi_cli.orchestrator.plan import RunOptions, prepare
 from amphi_cli.orchestrator.session import describe_layout
@@ -103,3 +105,16 @@ def test_robot_alone_on_its_domain_says_whom_it_waits_for_then_gives_up() -> Non
     assert f"ROS_DOMAIN_ID={domain}" in out.stderr and "/robot1/stereo/points" in out.stderr
     assert "a publisher: the sim /sim" in out.stderr and "a subscriber: the sim /sim" in out.stderr  # who, by name
     assert "Giving up (wait_timeout_s)" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_record_topics_may_follow_the_options() -> None:
+    # the README's order, `amphi record DIR --scenario S TOPIC ...`, was "unrecognized arguments: TOPIC"
+    from amphi_cli.main import build_parser
+
+    parser = build_parser("record")
+    args = parser.parse_args(["record", "bag", "/robot1/pose", "--scenario", "s.yaml", "--mode", "realtime", "/clock"])
+    assert (args.bag, args.topics, args.scenario, args.mode) == ("bag", ["/robot1/pose", "/clock"], "s.yaml",
+                                                                  "realtime")
+    with pytest.raises(SystemExit) as exc:  # an unknown option is still one
+        parser.parse_args(["record", "bag", "--scenario", "s.yaml", "--nope", "/clock"])
+    assert exc.value.code == 2
