@@ -14,21 +14,26 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any, NamedTuple, NoReturn
 
 from amphi_cli.main import EXIT_CONTACT, EXIT_NO_FORMATION, EXIT_OK, EXIT_USAGE, say_error
 from amphi_formation.limits import MAX_REALTIME_FACTOR
 
 if TYPE_CHECKING:
     from amphi_formation.metrics import RunSummary
-    from amphi_formation.scenario import Scenario
+    from amphi_formation.scenario import Scenario, ScenarioError
 
-__all__ = ["EXIT_USAGE", "CliError", "add_outcome_options", "check_outcome_options", "check_realtime_factor", "fail",
-           "load", "load_text", "outcome_status", "parse_sets", "process_running", "progress", "stop_processes"]
+    Check = Callable[[Scenario], None]
+    """A check of a loaded scenario beyond the loader's (the γ bound): raises ScenarioError."""
+
+__all__ = ["EXIT_USAGE", "CliError", "Override", "add_outcome_options", "check_outcome_options",
+           "check_realtime_factor", "clip", "fail", "load", "load_document", "load_text", "outcome_status",
+           "parse_sets", "process_running", "progress", "read_document", "stop_processes"]
 
 MAX_SET_KEY_CHARS = 200  # a dotted key: robots[12].path.center is 22
+MAX_SHOWN_CHARS = 80  # of an option's value quoted in a message
 DEFAULT_FORMATION_TOLERANCE_M = 0.5  # largest final |de| of a formed run (half a typical 1 m link)
 
 
@@ -41,24 +46,48 @@ def fail(message: str) -> NoReturn:
     raise SystemExit(EXIT_USAGE)
 
 
-def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
-    """``--set key=value`` pairs; values are parsed as YAML scalars/lists (``0.3``, ``[1, 2, 0]``, ``null``), within
-    the same bounds as a scenario file (``amphi_formation.scenario.reader``)."""
+class Override(NamedTuple):
+    """One override of a scenario key: ``OPTION KEY=TEXT`` (``--set trigger.sigma=0.3``, or a ``--sweep`` point),
+    with TEXT's value."""
+
+    option: str
+    key: str
+    value: Any
+    text: str
+
+    def __str__(self) -> str:
+        """How a message names it: as given, clipped (it may be long)."""
+        return f"{self.option} {clip(f'{self.key}={self.text}')}"
+
+
+def clip(text: str, limit: int = MAX_SHOWN_CHARS) -> str:
+    """``text``, cut to ``limit`` characters with an ellipsis (a message quotes what the user typed)."""
+    return text if len(text) <= limit else text[:limit - 1] + "…"
+
+
+def parse_sets(items: Sequence[str] | None, option: str = "--set") -> list[Override]:
+    """``--set key=value`` pairs, in order; values are parsed as YAML scalars/lists (``0.3``, ``[1, 2, 0]``,
+    ``null``), within the same bounds as a scenario file (``amphi_formation.scenario.reader``)."""
+    return [_parse_set(item, option) for item in items or []]
+
+
+def _parse_set(item: str, option: str) -> Override:
     from amphi_formation.scenario import ScenarioError, load_yaml  # imported here: a parser needs no yaml
 
-    out: dict[str, Any] = {}
-    for item in items or []:
-        if "=" not in item:
-            raise CliError(f"--set {item[:60]!r}: expected key=value")
-        key, value = item.split("=", 1)
-        key = key.strip()
-        if not key or len(key) > MAX_SET_KEY_CHARS:
-            raise CliError(f"--set {key[:60]!r}: expected a scenario key of 1 to {MAX_SET_KEY_CHARS} characters")
-        try:
-            out[key] = load_yaml(value, f"--set {key}")
-        except ScenarioError as exc:
-            raise CliError(str(exc)) from None
-    return out
+    given = f"{option} {clip(item)}"
+    if "=" not in item:
+        raise CliError(f"{given}: expected key=value, e.g. trigger.sigma=0.3")
+    key, text = item.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise CliError(f"{given}: empty key (expected key=value, e.g. trigger.sigma=0.3)")
+    if len(key) > MAX_SET_KEY_CHARS:
+        raise CliError(f"{given}: the key is longer than {MAX_SET_KEY_CHARS} characters")
+    try:
+        value = load_yaml(text)
+    except ScenarioError as exc:  # the field is a YAML line number (past the end at the end): the value is quoted
+        raise CliError(f"{given}: {exc.reason}") from None
+    return Override(option, key, value, text)
 
 
 def check_realtime_factor(factor: float) -> None:
@@ -102,25 +131,94 @@ def outcome_status(summary: RunSummary, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def load(path: str, sets: Sequence[str] | None = None) -> Scenario:
-    """Load and validate a scenario (with overrides), or fail with the field that is wrong."""
-    from amphi_formation.scenario import ScenarioError, load_scenario  # imported here: a parser needs no numpy
+def load(path: str, sets: Sequence[str] | None = None, check: Check | None = None) -> Scenario:
+    """Load and validate a scenario with its ``--set`` overrides (and ``check``, e.g. the γ bound), or fail with the
+    field that is wrong, blaming the file or the override that is at fault (``load_document``)."""
+    from amphi_formation.scenario import ScenarioError, read_text  # imported here: a parser needs no numpy
 
+    overrides = parse_sets(sets)
     try:
-        return load_scenario(Path(path), parse_sets(sets))
-    except ScenarioError as exc:
-        raise CliError(str(exc) if exc.field == str(Path(path)) else f"{path}: {exc}") from exc
+        text = read_text(path)
+    except ScenarioError as exc:  # the field is the file's name
+        raise CliError(str(exc)) from exc
+    return load_text(path, text, overrides, check)
 
 
-def load_text(source: str, text: str, sets: Sequence[str] | None = None) -> Scenario:
+def load_text(source: str, text: str, overrides: Sequence[Override] = (), check: Check | None = None) -> Scenario:
     """``load`` for a scenario file's text already read (``source``: the file's name, for the messages and the
     default scenario name): what a sweep worker on another machine gets."""
-    from amphi_formation.scenario import ScenarioError, parse_scenario  # imported here: a parser needs no numpy
+    return load_document(source, lambda: read_document(source, text), overrides, check)
+
+
+def read_document(source: str, text: str) -> Any:
+    """The YAML value of a scenario file's text (not yet validated), or a ``CliError`` naming the file."""
+    from amphi_formation.scenario import ScenarioError, load_yaml  # imported here: a parser needs no yaml
 
     try:
-        return parse_scenario(text, parse_sets(sets), source=str(Path(source)))
+        return load_yaml(text)
     except ScenarioError as exc:
         raise CliError(f"{source}: {exc}") from exc
+
+
+def load_document(source: str, document: Callable[[], Any], overrides: Sequence[Override] = (),
+                  check: Check | None = None) -> Scenario:
+    """Validate the scenario ``document()`` returns (a fresh copy on every call: the overrides are set in it) with
+    ``overrides`` applied, then ``check`` it. An error is blamed on the override that set the field named, else on
+    the first override after which it appears, else on the file ``source``."""
+    from amphi_formation.scenario import ScenarioError, with_overrides  # imported here: a parser needs no numpy
+
+    def attempt(given: Sequence[Override]) -> Scenario:
+        sc = with_overrides(document(), [(o.key, o.value) for o in given], str(Path(source)))
+        if check is not None:
+            check(sc)
+        return sc
+
+    try:
+        return attempt(overrides)
+    except ScenarioError as exc:
+        raise _blame(exc, source, overrides, attempt) from exc
+
+
+def _blame(exc: ScenarioError, source: str, overrides: Sequence[Override],
+           attempt: Callable[[Sequence[Override]], Scenario]) -> CliError:
+    """The one-line error for ``exc``, naming the override or the file at fault."""
+    from amphi_formation.scenario import key_path
+
+    culprit = _setter(exc.field, overrides)
+    if culprit is None:
+        culprit = _first_breaking(str(exc), overrides, attempt)
+    if culprit is None:
+        return CliError(f"{source}: {exc}")
+    if key_path(exc.field) == key_path(culprit.key):  # the override names the field already
+        return CliError(f"{culprit}: {exc.reason}")
+    return CliError(f"{culprit}: {exc}")
+
+
+def _setter(field: str, overrides: Sequence[Override]) -> Override | None:
+    """The last override whose value holds ``field`` (the field or a part of it came from the override)."""
+    from amphi_formation.scenario import key_path
+
+    parts = key_path(field)
+    for override in reversed(overrides):  # a later override replaces an earlier one
+        key = key_path(override.key)
+        if parts[:len(key)] == key:
+            return override
+    return None
+
+
+def _first_breaking(message: str, overrides: Sequence[Override],
+                    attempt: Callable[[Sequence[Override]], Scenario]) -> Override | None:
+    """The override after which ``message`` first appears, applying them one by one (None: the file alone has it).
+    Only on an error, and each attempt costs one scenario load (~ms)."""
+    from amphi_formation.scenario import ScenarioError
+
+    for count in range(len(overrides)):
+        try:
+            attempt(overrides[:count])
+        except ScenarioError as exc:
+            if str(exc) == message:
+                return overrides[count - 1] if count else None
+    return overrides[-1] if overrides else None
 
 
 def progress(done: int, total: int, started: float, what: str = "") -> None:

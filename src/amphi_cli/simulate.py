@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -10,7 +11,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from amphi_cli.common import (
+    MAX_SET_KEY_CHARS,
     CliError,
+    Override,
     add_outcome_options,
     check_outcome_options,
     load,
@@ -24,6 +27,8 @@ from amphi_formation.limits import MAX_JOBS, MAX_SWEEP_POINTS
 
 if TYPE_CHECKING:
     import numpy as np
+
+    from amphi_cli.common import Check
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -65,6 +70,8 @@ def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
             start, stop, count = float(a), float(b), int(n)
         except ValueError as exc:
             raise CliError(f"--sweep {shown!r}: expected key=start:stop:count, e.g. trigger.sigma=0.1:0.5:5") from exc
+        if not key.strip() or len(key.strip()) > MAX_SET_KEY_CHARS:
+            raise CliError(f"--sweep {shown!r}: expected a scenario key of 1 to {MAX_SET_KEY_CHARS} characters")
         if not (np.isfinite(start) and np.isfinite(stop)):
             raise CliError(f"--sweep {shown!r}: start and stop must be finite numbers")
         if count < 1:
@@ -78,7 +85,6 @@ def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
 
 def run(args: argparse.Namespace) -> int:
     from amphi_formation.metrics import format_table  # imported here: `amphi simulate --help` loads no numpy
-    from amphi_formation.scenario import require_gamma_ok
     from amphi_sim.engine import run_batch
 
     check_outcome_options(args)
@@ -86,8 +92,7 @@ def run(args: argparse.Namespace) -> int:
     if args.sweep:
         return run_sweep(args)
     plots = output_dir(args.plots, "--plots")  # before the simulation, not after it
-    sc = load(args.scenario, args.set)
-    require_gamma_ok(sc, args.allow_gamma_above_bound)
+    sc = load(args.scenario, args.set, gamma_check(args.allow_gamma_above_bound))
     started = time.perf_counter()
     result = run_batch(sc, trajectory=True if plots is not None else None)  # plots need the trajectory
     result.summary.extra["mode"] = "batch"  # the key the sim node writes (lockstep | realtime)
@@ -106,21 +111,27 @@ def run(args: argparse.Namespace) -> int:
     return outcome_status(result.summary, args)
 
 
-SweepTask = tuple[int, str, str, list[str], bool, dict[str, float]]
-"""(grid index, scenario source name, scenario YAML text, --set overrides, allow γ above the bound, grid point)"""
+SweepTask = tuple[int, str, str, list[Override], bool, dict[str, float]]
+"""(grid index, scenario source name, scenario YAML text, its overrides (--set, then the point's --sweep values),
+allow γ above the bound, grid point)"""
+
+
+def gamma_check(allow: bool) -> Check:
+    """The γ-bound check ``amphi simulate`` makes of every scenario it runs (``allow``: --allow-gamma-above-bound)."""
+    from amphi_formation.scenario import require_gamma_ok  # imported here: `amphi simulate --help` loads no numpy
+
+    return functools.partial(require_gamma_ok, allow=allow)
 
 
 def sweep_point(task: SweepTask) -> tuple[int, dict[str, Any] | str]:
     """One grid point (runs in a worker process, maybe on another machine: the task carries the scenario's text):
     (index, result row) or (index, error message)."""
-    from amphi_formation.scenario import ScenarioError, require_gamma_ok  # imported here: as in run
+    from amphi_formation.scenario import ScenarioError  # imported here: as in run
     from amphi_sim.engine import run_batch
 
-    index, source, text, sets, allow, point = task
+    index, source, text, overrides, allow, point = task
     try:
-        sc = load_text(source, text, sets)
-        require_gamma_ok(sc, allow)
-        s = run_batch(sc).summary
+        s = run_batch(load_text(source, text, overrides, gamma_check(allow))).summary
     except (CliError, ScenarioError) as exc:  # sent back as text: ScenarioError does not unpickle
         return index, str(exc)
     return index, {**point, "reduction": {r.robot: r.reduction for r in s.robots},
@@ -135,16 +146,20 @@ def sweep_tasks(args: argparse.Namespace, axes: list[tuple[str, np.ndarray]]) ->
     from amphi_formation.scenario import read_text
 
     base = parse_sets(args.set)
-    text = read_text(args.scenario)  # bounded UTF-8, as load read it
+    text = read_text(args.scenario)  # bounded UTF-8, as load reads it
     grid = np.stack(np.meshgrid(*[v for _, v in axes], indexing="ij"), axis=-1).reshape(-1, len(axes))
     tasks = []
     for index, values in enumerate(grid):
         point = {key: float(v) for (key, _), v in zip(axes, values, strict=True)}
-        # a whole number goes out as an integer, so that integer keys (seed) can be swept too
-        overrides = {**base, **{k: int(v) if v.is_integer() else v for k, v in point.items()}}
-        tasks.append((index, args.scenario, text, [f"{k}={v}" for k, v in overrides.items()],
+        tasks.append((index, args.scenario, text, [*base, *(sweep_override(k, v) for k, v in point.items())],
                       bool(args.allow_gamma_above_bound), point))
     return tasks
+
+
+def sweep_override(key: str, value: float) -> Override:
+    """A grid point's value of a ``--sweep`` key: a whole number as an integer, so that integer keys (seed) can be
+    swept too."""
+    return Override("--sweep", key, int(value) if value.is_integer() else value, f"{value:.12g}")
 
 
 def run_tasks(tasks: list[SweepTask], where: Workers) -> list[dict[str, Any]]:

@@ -128,6 +128,52 @@ def test_an_empty_file_says_it_is_empty(tmp_path: Path, capsys: pytest.CaptureFi
                                       "docs/design.md §12)\n"
 
 
+TUNED = str(CONFIG / "paper_tuned.yaml")
+# (command line after the scenario, the start of the error line, words expected after it): an error an override
+# caused names the override, not the file (which is fine)
+OVERRIDE_ERRORS: list[tuple[list[str], str, str]] = [
+    (["--set", "trigger.sigma=abc"], "--set trigger.sigma=abc: ", "expected a number"),
+    (["--set", "=3"], "--set =3: ", "empty key"),
+    (["--set", " =3"], "--set  =3: ", "empty key"),
+    (["--set", "trigger.sigma=[1,"], "--set trigger.sigma=[1,: ", "YAML syntax error"),  # no "(line 2)"
+    (["--set", "description=a: b: c"], "--set description=a: b: c: ", "YAML syntax error"),
+    (["--set", "description=- a\n- [b"], "--set description=- a\\n- [b: ", "YAML syntax error"),  # 2 lines
+    (["--set", "trigger.sigma=1", "--set", "trigger=[1, 2]"], "--set trigger=[1, 2]: ", "mapping"),
+    (["--set", "robots[²].position=[0, 0, 0]"], "--set robots[²].position=[0, 0, 0]: ", "no list element"),
+    (["--set", "trigger.sigma.x=1"], "--set trigger.sigma.x=1: ", "cannot set 'x'"),
+    (["--set", "nosuch.key=1"], "--set nosuch.key=1: ", "nosuch: unknown key"),
+    (["--set", "duration=2", "--set", "apf.r=0.5"], "--set apf.r=0.5: ", "robots[1].position: "),  # via another field
+    (["--set", "robots.0.position=[5, 5, 0]", "--set", "robots[0].position=[0, 0]"],
+     "--set robots[0].position=[0, 0]: ", "3 numbers"),  # the later of two overrides of one key
+    (["--set", "trigger.gamma=0.5"], "--set trigger.gamma=0.5: ", "not below the bound"),  # simulate's γ check
+]
+
+
+@pytest.mark.parametrize(("extra", "named", "reason"), OVERRIDE_ERRORS, ids=[" ".join(c[0]) for c in OVERRIDE_ERRORS])
+def test_an_override_error_names_the_override(extra: list[str], named: str, reason: str,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", TUNED, *extra, "--jobs", "1"] if "--sweep" in extra else ["simulate", TUNED, *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("amphi: error: " + named), err
+    assert reason in err.removeprefix("amphi: error: " + named), err
+    assert "paper_tuned" not in err and "(line" not in err
+
+
+def test_a_file_error_stays_the_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = write(tmp_path, mutate("dt", "fast"))
+    assert main(["check", str(bad), "--set", "trigger.sigma=0.3", "--set", "omega=0.9"]) == 2
+    assert capsys.readouterr().err == f"amphi: error: {bad}: dt: expected a number or expression like 3*pi/4, " \
+        "got 'fast'\n"
+    # an override can mend the file; an error after it is the override's, not the file's
+    no_duration = write(tmp_path, mutate("duration", DELETE))
+    assert main(["check", str(no_duration), "--set", "duration=40"]) == 0
+    capsys.readouterr()
+    assert main(["check", str(no_duration), "--set", "duration=40", "--set", "apf.r=0.5"]) == 2
+    assert capsys.readouterr().err.startswith("amphi: error: --set apf.r=0.5: robots[1].position: ")
+    assert main(["check", str(no_duration), "--set", "apf.r=0.5"]) == 2  # the file's error comes first
+    assert capsys.readouterr().err == f"amphi: error: {no_duration}: duration: required (run length T in seconds)\n"
+
+
 def test_real_process_prints_no_traceback(tmp_path: Path) -> None:
     bad = write(tmp_path, mutate("apf.d0", 0.1))
     proc = subprocess.run([sys.executable, "-m", "amphi_cli.main", "simulate", str(bad)], capture_output=True,

@@ -8,7 +8,15 @@ it, ``sections`` the parsers of its parts, ``checks`` the whole-scenario checks,
 from amphi_formation.fields import ScenarioError, number
 from amphi_formation.scenario.bounds import check_bounds, check_recording, keeps_trajectory, run_bytes
 from amphi_formation.scenario.checks import CONSISTENCY_TOLERANCE, gamma_warning, require_gamma_ok
-from amphi_formation.scenario.load import TOP_KEYS, apply_override, from_dict, load_scenario, parse_scenario
+from amphi_formation.scenario.load import (
+    TOP_KEYS,
+    apply_override,
+    from_dict,
+    key_path,
+    load_scenario,
+    parse_scenario,
+    with_overrides,
+)
 from amphi_formation.scenario.reader import load_yaml, read_text
 from amphi_formation.scenario.schema import (
     SCHEDULE_EPS,
@@ -38,6 +46,7 @@ __all__ = [
     "from_dict",
     "gamma_warning",
     "keeps_trajectory",
+    "key_path",
     "load_scenario",
     "load_yaml",
     "number",
@@ -46,4 +55,5 @@ __all__ = [
     "require_gamma_ok",
     "run_bytes",
     "sightline_warnings",
+    "with_overrides",
 ]

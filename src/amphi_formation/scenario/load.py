@@ -4,7 +4,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -33,19 +33,29 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
 
 def parse_scenario(text: str, overrides: Mapping[str, Any] | None = None, source: str = "") -> Scenario:
     """Validate scenario YAML text (see ``load_scenario``); the YAML is read within ``amphi_formation.limits``."""
-    raw = load_yaml(text)
-    if raw is None:  # no document (empty, only comments): say so, not "omega: required"
+    return with_overrides(load_yaml(text), (overrides or {}).items(), source)
+
+
+def with_overrides(document: Any, overrides: Iterable[tuple[str, Any]], source: str = "") -> Scenario:
+    """Validate a scenario document (``load_yaml``'s value) with ``(dotted key, value)`` overrides applied in order.
+    The overrides are set in ``document`` itself: a caller that validates it again passes a copy."""
+    if document is None:  # no document (empty, only comments): say so, not "omega: required"
         raise ScenarioError(source or "scenario", "the file is empty (a scenario is a YAML mapping: "
                                                   "docs/design.md §12)")
-    raw = mapping(raw, "scenario")
-    for key, value in (overrides or {}).items():
+    raw = mapping(document, "scenario")
+    for key, value in overrides:
         apply_override(raw, key, value)
     return from_dict(raw, source)
 
 
+def key_path(key: str) -> list[str]:
+    """The parts of a dotted key or field: ``robots[0].position`` and ``robots.0.position`` -> robots, 0, position."""
+    return key.replace("]", "").replace("[", ".").split(".")
+
+
 def apply_override(raw: dict[str, Any], key: str, value: Any) -> None:
     """Set a dotted key (``apf.eta``, ``robots[0].position``) in the raw scenario mapping."""
-    parts = key.replace("]", "").replace("[", ".").split(".")
+    parts = key_path(key)
     node: Any = raw
     for k, part in enumerate(parts):
         last = k == len(parts) - 1
