@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import functools
 import json
 import sys
@@ -17,9 +18,11 @@ from amphi_cli.common import (
     add_outcome_options,
     check_outcome_options,
     load,
+    load_document,
     load_text,
     outcome_status,
     parse_sets,
+    read_document,
 )
 from amphi_cli.outputs import output_dir, output_file
 from amphi_cli.parallel import Workers, default_jobs, parse_dask, run_map
@@ -36,7 +39,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "simulate", help="run a scenario in the batch engine (no ROS)",
         description="Run SCENARIO in the batch engine and print the summary table. Exit 0 when the formation formed "
                     "without contact, 3 if two robots came within 2r, 4 if the largest final |de| is above "
-                    "--formation-tolerance, 2 on bad input (a sweep exits 0 once every point ran).")
+                    "--formation-tolerance, 2 on bad input (a sweep: every point is checked first; exit 0 once every "
+                    "point ran).")
     p.add_argument("scenario", help="scenario YAML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario key, e.g. trigger.sigma=0.3")
@@ -162,6 +166,19 @@ def sweep_override(key: str, value: float) -> Override:
     return Override("--sweep", key, int(value) if value.is_integer() else value, f"{value:.12g}")
 
 
+def check_tasks(tasks: list[SweepTask]) -> None:
+    """Validate every grid point here, as its run would, before any run starts: a bad point fails now, not after
+    the points before it ran. The YAML is read once; each point costs one validation (~1 ms; ~13 ms with
+    thrusters, whose reach is checked)."""
+    if not tasks:
+        return
+    _, source, text, _, allow, _ = tasks[0]
+    document = read_document(source, text)
+    check = gamma_check(allow)
+    for task in tasks:
+        load_document(source, lambda: copy.deepcopy(document), task[3], check)
+
+
 def run_tasks(tasks: list[SweepTask], where: Workers) -> list[dict[str, Any]]:
     """The rows of every task, in grid order, wherever they ran (results arrive in any order); stop at an error."""
     rows: list[dict[str, Any]] = [{} for _ in tasks]
@@ -184,21 +201,26 @@ def format_sweep(rows: list[dict[str, Any]], keys: list[str]) -> str:
     return "\n".join(lines)
 
 
+def sweep_workers(args: argparse.Namespace) -> Workers:
+    """Where the grid runs: ``--dask`` or ``--jobs`` (checked before any work)."""
+    if args.dask is not None:
+        parse_dask(args.dask)  # a malformed address fails before any work
+        return Workers(dask=args.dask)
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    if not 1 <= jobs <= MAX_JOBS:
+        raise CliError(f"--jobs: must be 1..{MAX_JOBS}, got {jobs}")
+    return Workers(jobs=jobs)
+
+
 def run_sweep(args: argparse.Namespace) -> int:
     axes = parse_sweep(args.sweep)
     if args.plots:
         raise CliError("--plots: not with --sweep (plot one point with --set)")
-    load(args.scenario, args.set)  # fail fast on the base scenario
-    if args.dask is not None:
-        parse_dask(args.dask)  # a malformed address fails before any work
-        where = Workers(dask=args.dask)
-    else:
-        jobs = default_jobs() if args.jobs is None else args.jobs
-        if not 1 <= jobs <= MAX_JOBS:
-            raise CliError(f"--jobs: must be 1..{MAX_JOBS}, got {jobs}")
-        where = Workers(jobs=jobs)
+    where = sweep_workers(args)
+    tasks = sweep_tasks(args, axes)
+    check_tasks(tasks)  # every point, before the progress bar
     started = time.perf_counter()
-    rows = run_tasks(sweep_tasks(args, axes), where)
+    rows = run_tasks(tasks, where)
     print(format_sweep(rows, [k for k, _ in axes]))
     print(f"{len(rows)} runs on {where.describe()} in {time.perf_counter() - started:.1f} s", file=sys.stderr)
     if args.json:

@@ -146,6 +146,8 @@ OVERRIDE_ERRORS: list[tuple[list[str], str, str]] = [
     (["--set", "robots.0.position=[5, 5, 0]", "--set", "robots[0].position=[0, 0]"],
      "--set robots[0].position=[0, 0]: ", "3 numbers"),  # the later of two overrides of one key
     (["--set", "trigger.gamma=0.5"], "--set trigger.gamma=0.5: ", "not below the bound"),  # simulate's γ check
+    (["--sweep", "trigger.sigma=0.3:-1:2"], "--sweep trigger.sigma=-1: ", "> 0"),
+    (["--set", "duration=2", "--sweep", "omega=0.9:0.1:2"], "--sweep omega=0.1: ", "trigger.gamma: "),
 ]
 
 
