@@ -13,13 +13,15 @@ the task carries the scenario's text (``amphi simulate --sweep`` does).
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
-from amphi_cli.common import CliError, progress
+from amphi_cli.common import CliError, clip, progress
 from amphi_formation.limits import MAX_JOBS
 
 if TYPE_CHECKING:
@@ -28,6 +30,8 @@ if TYPE_CHECKING:
 T = TypeVar("T")
 R = TypeVar("R")
 LOCAL_PREFIX = "local:"
+TCP_PREFIX = "tcp://"
+DASK_CONNECT_TIMEOUT_S = 20.0  # Client(timeout=...): how long to wait for a scheduler to answer
 
 
 @dataclass(frozen=True)
@@ -58,70 +62,97 @@ def pool_context() -> multiprocessing.context.BaseContext:
 
 
 def parse_dask(address: str) -> tuple[str, int]:
-    """``local:N`` -> ("local", N); anything else is a scheduler address -> (address, 0)."""
+    """``local:N`` -> ("local", N); a scheduler address ``tcp://HOST:PORT`` or ``HOST:PORT`` -> (its tcp:// form, 0).
+    Anything else is a ``CliError`` naming the accepted forms (dask.distributed would fail on it only when
+    connecting, with a ValueError)."""
     if address.startswith(LOCAL_PREFIX):
         count = address[len(LOCAL_PREFIX):]
         # ASCII digits only ("²".isdigit() is true, and int("²") raises); as many workers as --jobs allows
         if not (count.isascii() and count.isdigit()) or len(count) > 6 or not 1 <= int(count) <= MAX_JOBS:
-            raise CliError(f"--dask {address[:80]!r}: expected local:N with 1..{MAX_JOBS} workers, or a scheduler "
-                           "address")
+            raise _bad_address(address)
         return "local", int(count)
-    if not address.strip():
-        raise CliError("--dask: empty scheduler address")
-    return address, 0
+    rest = address.removeprefix(TCP_PREFIX)
+    host, _, port = rest.rpartition(":")
+    if not (_is_host(host) and port.isascii() and port.isdigit() and len(port) <= 5 and 1 <= int(port) <= 65535):
+        raise _bad_address(address)
+    return TCP_PREFIX + rest, 0
 
 
-def run_map(fn: Callable[[T], R], tasks: Sequence[T], where: Workers, what: str = "") -> Iterator[R]:
-    """``fn(task)`` for every task, yielded as each finishes, with a progress bar (``what`` labels it)."""
-    started = time.monotonic()
+def _is_host(host: str) -> bool:
+    """A host name or IPv4 address, or an IPv6 address in brackets (``[::1]``): nothing that could be a path, a
+    user, a query or a second port."""
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1].replace(":", "")
+    return bool(host) and host.isascii() and all(c.isalnum() or c in ".-_" for c in host)
+
+
+def _bad_address(address: str) -> CliError:
+    return CliError(f"--dask {clip(address)!r}: expected tcp://HOST:PORT or HOST:PORT (a scheduler, e.g. "
+                    f"tcp://10.0.0.1:8786), or local:N (a local cluster of 1..{MAX_JOBS} workers)")
+
+
+def run_map(fn: Callable[[T], R], tasks: Sequence[T], where: Workers, what: str = "",
+            who: str = "amphi") -> Generator[R, None, None]:
+    """``fn(task)`` for every task, yielded as each finishes, with a progress bar (``what`` labels it). The pool or
+    the cluster is ready before the bar starts (``who`` names the program in the line saying a Dask scheduler is
+    being reached). Leaving early (an error, a caller that closes the generator) stops the workers and ends the
+    bar's line."""
     total = len(tasks)
     if total == 0:
         return
-    progress(0, total, started, what)
+    with contextlib.ExitStack() as cleanup:  # unwound on any exit: stops the pool or the cluster
+        results = _start(fn, tasks, where, who, cleanup)
+        started = time.monotonic()
+        done = 0
+        progress(0, total, started, what)
+        try:
+            for result in results:
+                done += 1
+                progress(done, total, started, what)
+                yield result
+        finally:
+            if done < total:  # the bar's line is still open: what is printed next starts a line of its own
+                _say("")
+
+
+def _say(line: str) -> None:
+    """One line on stderr (nothing if stderr is gone)."""
+    with contextlib.suppress(OSError, ValueError):
+        print(line, file=sys.stderr, flush=True)
+
+
+def _start(fn: Callable[[T], R], tasks: Sequence[T], where: Workers, who: str,
+           cleanup: contextlib.ExitStack) -> Iterator[R]:
+    """Start the work where it runs; what stops it is pushed on ``cleanup``. The results in completion order."""
     if where.dask:
-        results: Iterator[R] = _dask_map(fn, tasks, where.dask)
-    elif min(where.jobs, total) <= 1:
-        results = iter(map(fn, tasks))
-    else:
-        results = _pool_map(fn, tasks, min(where.jobs, total))
-    try:
-        for done, result in enumerate(results, start=1):
-            progress(done, total, started, what)
-            yield result
-    finally:  # a caller that stops early (an error row) stops the workers now, not when this is collected
-        close = getattr(results, "close", None)
-        if close is not None:
-            close()
+        return _dask_start(fn, tasks, where.dask, who, cleanup)
+    jobs = min(where.jobs, len(tasks))
+    if jobs <= 1:
+        return map(fn, tasks)
+    # leaving the ExitStack terminates the workers (Pool.__exit__), also on error
+    pool = cleanup.enter_context(pool_context().Pool(jobs))
+    return pool.imap_unordered(fn, tasks)
 
 
-def _pool_map(fn: Callable[[T], R], tasks: Sequence[T], jobs: int) -> Iterator[R]:
-    with pool_context().Pool(jobs) as pool:  # leaving the block terminates the workers, also on error
-        yield from pool.imap_unordered(fn, tasks)
-
-
-def _dask_map(fn: Callable[[T], R], tasks: Sequence[T], address: str) -> Iterator[R]:
+def _dask_start(fn: Callable[[T], R], tasks: Sequence[T], address: str, who: str,
+                cleanup: contextlib.ExitStack) -> Iterator[R]:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError as exc:
         raise CliError("--dask needs dask.distributed: pip install 'amphi[dask]' (or dask distributed)") from exc
     target, workers = parse_dask(address)
-    cluster: Any = None
     try:
         if target == "local":
+            _say(f"{who}: starting a local Dask cluster of {workers} worker process(es)…")
             # single-threaded worker processes: the batch engine is one numpy thread per run, as in the local pool
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-            client = Client(cluster)
+            cluster = cleanup.enter_context(LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                                         dashboard_address=None))
+            client = cleanup.enter_context(Client(cluster))
         else:
-            client = Client(target, timeout="20s")
+            # the wait can be long: say what it is, before it
+            _say(f"{who}: connecting to the Dask scheduler at {target} (timeout {DASK_CONNECT_TIMEOUT_S:g} s)…")
+            client = cleanup.enter_context(Client(target, timeout=DASK_CONNECT_TIMEOUT_S))
     except (OSError, TimeoutError) as exc:
-        if cluster is not None:
-            cluster.close()
         raise CliError(f"--dask {address}: cannot reach the scheduler ({exc})") from exc
-    try:
-        futures = client.map(fn, list(tasks), pure=False)  # pure=False: every task runs, none is deduplicated
-        for future in as_completed(futures):
-            yield future.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    futures = client.map(fn, list(tasks), pure=False)  # pure=False: every task runs, none is deduplicated
+    return (future.result() for future in as_completed(futures))

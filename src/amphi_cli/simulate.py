@@ -54,8 +54,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     where.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="sweep: run the grid in N worker processes (default: one per core; 1 = in this process)")
     where.add_argument("--dask", metavar="ADDRESS",
-                       help="sweep: run the grid on a dask.distributed scheduler (tcp://host:8786), or on a local "
-                            "cluster of N worker processes (local:N)")
+                       help="sweep: run the grid on a dask.distributed scheduler (tcp://HOST:PORT or HOST:PORT), or "
+                            "on a local cluster of N worker processes (local:N)")
     add_outcome_options(p)
     p.set_defaults(func=run)
 
@@ -182,7 +182,7 @@ def check_tasks(tasks: list[SweepTask]) -> None:
 def run_tasks(tasks: list[SweepTask], where: Workers) -> list[dict[str, Any]]:
     """The rows of every task, in grid order, wherever they ran (results arrive in any order); stop at an error."""
     rows: list[dict[str, Any]] = [{} for _ in tasks]
-    for index, row in run_map(sweep_point, tasks, where):
+    for index, row in run_map(sweep_point, tasks, where, who="amphi simulate"):
         if isinstance(row, str):
             raise CliError(row)
         rows[index] = row
