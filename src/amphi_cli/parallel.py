@@ -6,7 +6,9 @@ process; else a ``multiprocessing`` pool) or ``Workers(dask=ADDRESS)``: a runnin
 (``tcp://host:8786``) or ``local:N`` for a local cluster of N single-threaded worker processes started for the run.
 A task and ``fn`` must be picklable, and on a cluster ``fn`` must be importable on every worker (amphi installed
 there, the same version): the work shipped is the task itself, so scenario files need not exist on the workers when
-the task carries the scenario's text (``amphi simulate --sweep`` does).
+the task carries the scenario's text (``amphi simulate --sweep`` does). Ctrl-C (KeyboardInterrupt) reaches the caller
+with the results yielded so far kept: the pool is terminated (its workers ignore SIGINT) or the pending Dask tasks
+cancelled.
 
 ``dask`` and ``distributed`` are imported only when a Dask address is given (the ``dask`` extra).
 """
@@ -15,11 +17,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from amphi_cli.common import CliError, clip, progress
 from amphi_formation.limits import MAX_JOBS
@@ -95,8 +98,8 @@ def run_map(fn: Callable[[T], R], tasks: Sequence[T], where: Workers, what: str 
             who: str = "amphi") -> Generator[R, None, None]:
     """``fn(task)`` for every task, yielded as each finishes, with a progress bar (``what`` labels it). The pool or
     the cluster is ready before the bar starts (``who`` names the program in the line saying a Dask scheduler is
-    being reached). Leaving early (an error, a caller that closes the generator) stops the workers and ends the
-    bar's line."""
+    being reached). Leaving early (an error, Ctrl-C, a caller that closes the generator) stops the work at once:
+    the pool is terminated, pending Dask tasks are cancelled, and the bar's line is ended."""
     total = len(tasks)
     if total == 0:
         return
@@ -107,9 +110,10 @@ def run_map(fn: Callable[[T], R], tasks: Sequence[T], where: Workers, what: str 
         progress(0, total, started, what)
         try:
             for result in results:
+                yield result
+                # counted once the caller has it: a Ctrl-C after the bar says k loses none of those k
                 done += 1
                 progress(done, total, started, what)
-                yield result
         finally:
             if done < total:  # the bar's line is still open: what is printed next starts a line of its own
                 _say("")
@@ -129,9 +133,15 @@ def _start(fn: Callable[[T], R], tasks: Sequence[T], where: Workers, who: str,
     jobs = min(where.jobs, len(tasks))
     if jobs <= 1:
         return map(fn, tasks)
-    # leaving the ExitStack terminates the workers (Pool.__exit__), also on error
-    pool = cleanup.enter_context(pool_context().Pool(jobs))
+    # leaving the ExitStack terminates the workers (Pool.__exit__), also on error or Ctrl-C
+    pool = cleanup.enter_context(pool_context().Pool(jobs, initializer=_ignore_sigint))
     return pool.imap_unordered(fn, tasks)
+
+
+def _ignore_sigint() -> None:
+    # a pool worker: Ctrl-C reaches the whole process group, and the parent alone handles it (terminating the pool);
+    # a worker's own KeyboardInterrupt would print a traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _dask_start(fn: Callable[[T], R], tasks: Sequence[T], address: str, who: str,
@@ -155,4 +165,12 @@ def _dask_start(fn: Callable[[T], R], tasks: Sequence[T], address: str, who: str
     except (OSError, TimeoutError) as exc:
         raise CliError(f"--dask {address}: cannot reach the scheduler ({exc})") from exc
     futures = client.map(fn, list(tasks), pure=False)  # pure=False: every task runs, none is deduplicated
+    cleanup.callback(_cancel_pending, client, futures)  # unwound first: before the client closes
     return (future.result() for future in as_completed(futures))
+
+
+def _cancel_pending(client: Any, futures: list[Any]) -> None:
+    """Cancel the futures not yet done (an error or Ctrl-C stopped the collection): the cluster drops them."""
+    pending = [f for f in futures if not f.done()]
+    if pending:
+        client.cancel(pending)

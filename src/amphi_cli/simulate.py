@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import functools
 import json
+import signal
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from amphi_cli.common import (
     MAX_SET_KEY_CHARS,
@@ -24,6 +26,7 @@ from amphi_cli.common import (
     parse_sets,
     read_document,
 )
+from amphi_cli.main import EXIT_SIGNAL_BASE, say_error
 from amphi_cli.outputs import output_dir, output_file
 from amphi_cli.parallel import Workers, default_jobs, parse_dask, run_map
 from amphi_formation.limits import MAX_JOBS, MAX_SWEEP_POINTS
@@ -40,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="Run SCENARIO in the batch engine and print the summary table. Exit 0 when the formation formed "
                     "without contact, 3 if two robots came within 2r, 4 if the largest final |de| is above "
                     "--formation-tolerance, 2 on bad input (a sweep: every point is checked first; exit 0 once every "
-                    "point ran).")
+                    "point ran; on Ctrl-C, 130 with the table and --json of the points that ran).")
     p.add_argument("scenario", help="scenario YAML file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario key, e.g. trigger.sigma=0.3")
@@ -179,14 +182,26 @@ def check_tasks(tasks: list[SweepTask]) -> None:
         load_document(source, lambda: copy.deepcopy(document), task[3], check)
 
 
-def run_tasks(tasks: list[SweepTask], where: Workers) -> list[dict[str, Any]]:
-    """The rows of every task, in grid order, wherever they ran (results arrive in any order); stop at an error."""
-    rows: list[dict[str, Any]] = [{} for _ in tasks]
-    for index, row in run_map(sweep_point, tasks, where, who="amphi simulate"):
-        if isinstance(row, str):
-            raise CliError(row)
-        rows[index] = row
-    return rows
+class SweepResult(NamedTuple):
+    """The rows of the points that ran (grid order) and whether Ctrl-C stopped the sweep first."""
+
+    rows: list[dict[str, Any]]
+    interrupted: bool
+
+
+def run_tasks(tasks: list[SweepTask], where: Workers) -> SweepResult:
+    """The rows of every task, in grid order, wherever they ran (results arrive in any order); stop at an error.
+    On Ctrl-C: the rows that finished (the workers are stopped, what is pending cancelled)."""
+    rows: dict[int, dict[str, Any]] = {}
+    try:
+        with contextlib.closing(run_map(sweep_point, tasks, where, who="amphi simulate")) as results:
+            for index, row in results:
+                if isinstance(row, str):
+                    raise CliError(row)
+                rows[index] = row
+    except KeyboardInterrupt:
+        return SweepResult([rows[i] for i in sorted(rows)], interrupted=True)
+    return SweepResult([rows[i] for i in range(len(tasks))], interrupted=False)
 
 
 def format_sweep(rows: list[dict[str, Any]], keys: list[str]) -> str:
@@ -220,9 +235,23 @@ def run_sweep(args: argparse.Namespace) -> int:
     tasks = sweep_tasks(args, axes)
     check_tasks(tasks)  # every point, before the progress bar
     started = time.perf_counter()
-    rows = run_tasks(tasks, where)
-    print(format_sweep(rows, [k for k, _ in axes]))
-    print(f"{len(rows)} runs on {where.describe()} in {time.perf_counter() - started:.1f} s", file=sys.stderr)
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2))
-    return 0
+    result = run_tasks(tasks, where)
+    report_sweep(result, [k for k, _ in axes], len(tasks), args.json,
+                 f"on {where.describe()} in {time.perf_counter() - started:.1f} s")
+    return EXIT_SIGNAL_BASE + int(signal.SIGINT) if result.interrupted else 0
+
+
+def report_sweep(result: SweepResult, keys: list[str], points: int, json_path: str | None, took: str) -> None:
+    """The table on stdout, a summary line on stderr, the ``--json`` file: of the points that ran, marked as partial
+    when Ctrl-C stopped the sweep (``took``: where and how long, for the summary)."""
+    rows = result.rows
+    print(format_sweep(rows, keys))
+    if result.interrupted:
+        print(f"interrupted: {len(rows)} of {points} points ran")  # with the table: it is partial
+        say_error(f"interrupted: {len(rows)} of {points} runs {took}", prefix="amphi: ")
+    else:
+        print(f"{len(rows)} runs {took}", file=sys.stderr)
+    if json_path:
+        table: Any = {"partial": True, "points_ran": len(rows), "points": points, "rows": rows} \
+            if result.interrupted else rows  # complete: the list of rows, as before
+        Path(json_path).write_text(json.dumps(table, indent=2))

@@ -1,10 +1,19 @@
 """``amphi simulate --sweep --jobs N``: worker processes give the same table as one process; every grid point is
-validated before any runs."""
+validated before any runs; Ctrl-C keeps the points that ran."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import re
+import selectors
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
+from typing import IO
 
 import pytest
 
@@ -62,3 +71,52 @@ def test_gamma_opt_in_reaches_every_point(capsys: pytest.CaptureFixture[str]) ->
     assert main(["simulate", str(CONFIG / "paper_tuned.yaml"), "--set", "duration=1", "--sweep",
                  "trigger.gamma=0.3:0.5:2", "--jobs", "1", "--allow-gamma-above-bound"]) == 0
     assert "2/2 runs" in capsys.readouterr().err
+
+
+def _wait_for(stream: IO[bytes], pattern: str, timeout_s: float) -> str:
+    """What ``stream`` said until ``pattern`` matched it (the progress bar ends no line: read bytes as they come)."""
+    seen = b""
+    deadline = time.monotonic() + timeout_s
+    with selectors.DefaultSelector() as sel:
+        sel.register(stream, selectors.EVENT_READ)
+        while not re.search(pattern, seen.decode(errors="replace")):
+            left = deadline - time.monotonic()
+            assert left > 0, f"no {pattern!r} within {timeout_s} s: {seen[-300:]!r}"
+            if sel.select(left):
+                chunk = os.read(stream.fileno(), 4096)
+                assert chunk, f"stderr closed before {pattern!r}: {seen[-300:]!r}"
+                seen += chunk
+    return seen.decode(errors="replace")
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_ctrl_c_keeps_the_points_that_ran(jobs: str, tmp_path: Path) -> None:
+    # 30 points of ~0.5 s each: SIGINT once one is done, long before the last
+    out = tmp_path / "sw.json"
+    cmd = [sys.executable, "-m", "amphi_cli.main", "simulate", str(CONFIG / "paper_fig8.yaml"), "--set",
+           "duration=200", "--sweep", "trigger.sigma=0.1:0.5:30", "--jobs", jobs, "--json", str(out)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    # Ctrl-C as a terminal sends it: SIGINT to the process group (amphi and its pool workers), the child in a group
+    # of its own, handling SIGINT (a shell's background job starts with it ignored)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        assert proc.stderr is not None
+        err = _wait_for(proc.stderr, r"\] [1-9][0-9]*/30 runs", timeout_s=60)
+        os.killpg(proc.pid, signal.SIGINT)
+        seen = max(int(n) for n in re.findall(r"\] ([0-9]+)/30 runs", err))
+        stdout, rest = proc.communicate(timeout=30)
+    finally:
+        with contextlib.suppress(ProcessLookupError):  # the group: amphi and any worker it left behind
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    err += rest.decode()
+    table = stdout.decode().splitlines()
+    assert proc.returncode == 130, err
+    ran = int(re.fullmatch(r"interrupted: (\d+) of 30 points ran", table[-1])[1])  # type: ignore[index]
+    assert seen <= ran < 30 and len(table) == 1 + ran + 1  # the header, the points, the partial mark
+    said = [line for line in re.split(r"[\r\n]", err) if line.strip() and not line.startswith("[")]  # no bar
+    assert len(said) == 1 and said[0].startswith(f"amphi: interrupted: {ran} of 30 runs"), said  # workers: nothing
+    data = json.loads(out.read_text())
+    assert data["partial"] is True and data["points_ran"] == ran and data["points"] == 30
+    assert [f"{r['trigger.sigma']:.4g}" for r in data["rows"]] == [line.split()[0] for line in table[1:-1]]
