@@ -187,8 +187,8 @@ def _blame(exc: ScenarioError, source: str, overrides: Sequence[Override],
     culprit = _setter(exc.field, overrides)
     if culprit is None:
         culprit = _first_breaking(str(exc), overrides, attempt)
-    if culprit is None:
-        return CliError(f"{source}: {exc}")
+    if culprit is None:  # the file's own error (one whose field is the file itself is named once)
+        return CliError(str(exc) if exc.field == str(Path(source)) else f"{source}: {exc}")
     if key_path(exc.field) == key_path(culprit.key):  # the override names the field already
         return CliError(f"{culprit}: {exc.reason}")
     return CliError(f"{culprit}: {exc}")
