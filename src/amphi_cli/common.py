@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import math
 import os
 import signal
@@ -129,6 +130,14 @@ def outcome_status(summary: RunSummary, args: argparse.Namespace) -> int:
                   prefix="amphi: ")
         return EXIT_NO_FORMATION
     return EXIT_OK
+
+
+def gamma_check(allow: bool) -> Check:
+    """The γ-bound check ``simulate`` and ``run`` make of every scenario they run (``allow``:
+    --allow-gamma-above-bound), as ``load``'s ``check``: an override that raised γ is named."""
+    from amphi_formation.scenario import require_gamma_ok  # imported here: a parser needs no numpy
+
+    return functools.partial(require_gamma_ok, allow=allow)
 
 
 def load(path: str, sets: Sequence[str] | None = None, check: Check | None = None) -> Scenario:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
-import functools
 import json
 import signal
 import sys
@@ -19,6 +18,7 @@ from amphi_cli.common import (
     Override,
     add_outcome_options,
     check_outcome_options,
+    gamma_check,
     load,
     load_document,
     load_text,
@@ -34,7 +34,6 @@ from amphi_formation.limits import MAX_JOBS, MAX_SWEEP_POINTS
 if TYPE_CHECKING:
     import numpy as np
 
-    from amphi_cli.common import Check
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -121,13 +120,6 @@ def run(args: argparse.Namespace) -> int:
 SweepTask = tuple[int, str, str, list[Override], bool, dict[str, float]]
 """(grid index, scenario source name, scenario YAML text, its overrides (--set, then the point's --sweep values),
 allow γ above the bound, grid point)"""
-
-
-def gamma_check(allow: bool) -> Check:
-    """The γ-bound check ``amphi simulate`` makes of every scenario it runs (``allow``: --allow-gamma-above-bound)."""
-    from amphi_formation.scenario import require_gamma_ok  # imported here: `amphi simulate --help` loads no numpy
-
-    return functools.partial(require_gamma_ok, allow=allow)
 
 
 def sweep_point(task: SweepTask) -> tuple[int, dict[str, Any] | str]:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import yaml
 
-from amphi_cli.common import CliError, check_realtime_factor, load
+from amphi_cli.common import CliError, check_realtime_factor, gamma_check, load
 from amphi_cli.orchestrator.dds import (
     DISCOVERY_RANGES,
     DOMAIN_MAX,
@@ -32,7 +32,7 @@ from amphi_cli.orchestrator.dds import (
 from amphi_cli.outputs import output_dir, output_file
 from amphi_formation.actuation import DEFAULT_HEARTBEAT_S
 from amphi_formation.limits import MAX_RUN_PROCESSES, MAX_RUN_ROBOTS
-from amphi_formation.scenario import Scenario, ScenarioError, check_recording, require_gamma_ok
+from amphi_formation.scenario import Scenario, check_recording
 from amphi_live.address import DEFAULT as LIVE_DEFAULT_ADDRESS
 from amphi_msgs_py import topics
 from amphi_ros.params import MODES, node_params, perception_params, wall_clock, write_params
@@ -166,11 +166,7 @@ def resolve_scenario(opts: RunOptions) -> Scenario:
         sets.append(f"duration={opts.duration!r}")
     if opts.seed is not None:
         sets.append(f"seed={int(opts.seed)}")
-    sc = load(opts.scenario, sets)
-    try:
-        require_gamma_ok(sc, opts.allow_gamma_above_bound)
-    except ScenarioError as exc:
-        raise CliError(f"{opts.scenario}: {exc}") from exc
+    sc = load(opts.scenario, sets, gamma_check(opts.allow_gamma_above_bound))
     if not sc.controlled:
         raise CliError(f"{opts.scenario}: robots: no controlled robot, nothing to run")
     return sc
