@@ -29,7 +29,7 @@ from amphi_live.transforms import tf_from_pose
 from amphi_msgs_py import rawcdr, topics
 from amphi_ros.node_status import STATUS_PERIOD_S, NodeStatus, declare_parameters
 from amphi_ros.params import MODES
-from amphi_ros.recorder_node import RecordTopic, scenario_topics
+from amphi_ros.record_topics import RecordTopic, scenario_topics
 from amphi_ros.runtime import NODE_OPTIONS, QUIET_SUB, run_node, wall_timer
 
 NODE_NAME = topics.LIVE_NODE_NAME

@@ -33,7 +33,8 @@ from amphi_msgs_py.convert import (
     vector3_stamped,
 )
 from amphi_ros.bag import BagWriter, TopicSpec
-from amphi_ros.recorder_node import REPEATED, profile_yaml, scenario_topics
+from amphi_ros.record_topics import profile_yaml, scenario_topics
+from amphi_ros.recorder_node import REPEATED
 from amphi_sim.engine import run_batch
 from conftest import CONFIG
 
