@@ -26,8 +26,9 @@ import signal
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from amphi_cli.common import CliError, check_realtime_factor
 from amphi_cli.outputs import output_dir
@@ -143,16 +144,37 @@ def run_robot(args: argparse.Namespace) -> int:
             values["stereo_publishers"] = topics.perception_node(rid)
         params = write_params(directory / "params" / f"robot{rid}.yaml", ANY_NODE, values)
         _set_environment(args, directory, large_data=images)
-        print(f"amphi robot: robot {rid} of {sc.name} ({args.mode}), ROS_DOMAIN_ID "
-              f"{os.environ.get('ROS_DOMAIN_ID', '0')}, discovery {args.discovery_range}, parameters {params}; "
-              "publishes cmd_vel only (the jets: `amphi thrusters ... --arm`)", file=sys.stderr)
-        from amphi_ros.robot_node import main as robot_main
+        banner = (f"amphi robot: robot {rid} of {sc.name} ({args.mode}), ROS_DOMAIN_ID "
+                  f"{os.environ.get('ROS_DOMAIN_ID', '0')}, discovery {args.discovery_range}, parameters {params}; "
+                  "publishes cmd_vel only (the jets: `amphi thrusters ... --arm`)")
+        from amphi_ros.robot_node import RobotNode
+        from amphi_ros.runtime import run_node
 
-        return robot_main(["amphi-robot", "--ros-args", "--params-file", str(params),
-                           "-r", f"__ns:={topics.robot_namespace(rid)}", *getattr(args, "ros_args", [])])
+        return run_node(announced(banner, RobotNode), ["amphi-robot", "--ros-args", "--params-file", str(params),
+                                                       "-r", f"__ns:={topics.robot_namespace(rid)}",
+                                                       *getattr(args, "ros_args", [])])
     finally:
         if temporary:
             shutil.rmtree(directory, ignore_errors=True)
+
+
+def announced(banner: str, make_node: Callable[[], Any], message: Callable[[Exception], str] = str
+              ) -> Callable[[], Any]:
+    """A node factory for ``amphi_ros.runtime.run_node``: the command's banner once the node stands, and a node that
+    cannot be built (a bad ``--ros-args`` parameter, a serial port that does not open) as the command's one line
+    (a CliError, which run_node lets through after its teardown; ``message`` words it) instead of the banner
+    followed by the node's own ``error: ...`` line."""
+    from amphi_formation.scenario import ScenarioError  # imported here: --help loads no numpy
+
+    def make() -> Any:
+        try:
+            node = make_node()
+        except (ScenarioError, ValueError) as exc:
+            raise CliError(message(exc)) from None
+        print(banner, file=sys.stderr)
+        return node
+
+    return make
 
 
 def _start_live(args: argparse.Namespace, scenario_file: Path, directory: Path) -> subprocess.Popen[bytes] | None:
@@ -195,13 +217,15 @@ def run_sim(args: argparse.Namespace) -> int:
     values["autostart"] = not args.no_autostart
     params = write_params(directory / "params" / "sim.yaml", ANY_NODE, values)
     _set_environment(args, directory, large_data=sc.sensing.spec.images)
-    print(f"amphi sim: {sc.name} ({args.mode}), {len(sc.controlled)} robot nodes expected "
-          f"(ids {', '.join(str(sc.ids[i]) for i in sc.controlled)}), run dir {directory}", file=sys.stderr)
-    from amphi_ros.sim_node import main as sim_main
+    banner = (f"amphi sim: {sc.name} ({args.mode}), {len(sc.controlled)} robot nodes expected "
+              f"(ids {', '.join(str(sc.ids[i]) for i in sc.controlled)}), run dir {directory}")
+    from amphi_ros.runtime import run_node
+    from amphi_ros.sim_node import SimNode
 
     live = _start_live(args, scenario_file, directory)
     try:
-        code = sim_main(["amphi-sim", "--ros-args", "--params-file", str(params), *getattr(args, "ros_args", [])])
+        code = run_node(announced(banner, SimNode),
+                        ["amphi-sim", "--ros-args", "--params-file", str(params), *getattr(args, "ros_args", [])])
     finally:
         if live is not None:
             stop_process(live)

@@ -11,19 +11,13 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import sys
 import tempfile
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 from amphi_cli.common import CliError
-from amphi_cli.nodes import _prepare_dir, _resolve, _set_environment
+from amphi_cli.nodes import _prepare_dir, _resolve, _set_environment, announced
 from amphi_cli.run import add_discovery_range
 from amphi_formation.heartbeat import DEFAULT_HEARTBEAT_S, DEFAULT_WATCHDOG_S, WATCHDOG_PER_HEARTBEAT
-
-if TYPE_CHECKING:
-    from amphi_formation.fields import ScenarioError
 
 MAX_BAUD = 4_000_000  # the highest standard rate pyserial knows (serial.Serial.BAUDRATES)
 OPTION_OF_PARAM = {"period_s": "--period", "watchdog_s": "--watchdog", "port": "--port", "baudrate": "--baud",
@@ -73,12 +67,13 @@ def check_options(args: argparse.Namespace) -> None:
         raise CliError(f"--port {args.port}: no such device")
 
 
-def option_message(exc: ScenarioError) -> str:
-    """A node's ``ScenarioError`` on one of its parameters, reworded with the option that sets it."""
-    option = OPTION_OF_PARAM.get(exc.field)
+def option_message(exc: Exception) -> str:
+    """A node's error on one of its parameters (a ``ScenarioError``), reworded with the option that sets it."""
+    option = OPTION_OF_PARAM.get(str(getattr(exc, "field", "")))
+    reason = str(getattr(exc, "reason", exc))
     if option is None:
         return str(exc)
-    return exc.reason if exc.reason.startswith(option) else f"{option}: {exc.reason}"
+    return reason if reason.startswith(option) else f"{option}: {reason}"
 
 
 def run_thrusters(args: argparse.Namespace) -> int:
@@ -107,26 +102,10 @@ def run_thrusters(args: argparse.Namespace) -> int:
         banner = f"amphi thrusters: robot {rid} of {sc.name} on {args.port}, " \
                  f"{'ARMED' if args.arm else 'disarmed (no --arm)'}"
         from amphi_ros.runtime import run_node
+        from amphi_thrusters.node import ThrusterNode
 
-        return run_node(_announced(banner), ["amphi-thrusters", "--ros-args", "--params-file", str(params),
-                                             "-r", f"__ns:={topics.robot_namespace(rid)}",
-                                             *getattr(args, "ros_args", [])])
+        return run_node(announced(banner, ThrusterNode, option_message),
+                        ["amphi-thrusters", "--ros-args", "--params-file", str(params),
+                         "-r", f"__ns:={topics.robot_namespace(rid)}", *getattr(args, "ros_args", [])])
     finally:
         shutil.rmtree(directory, ignore_errors=True)
-
-
-def _announced(banner: str) -> Callable[[], Any]:
-    """The node's factory: the banner once the node stands (its port open), a failure as this command's one-line
-    CliError instead (run_node lets it through, after its teardown)."""
-    from amphi_formation.fields import ScenarioError
-    from amphi_thrusters.node import ThrusterNode
-
-    def make() -> Any:
-        try:
-            node = ThrusterNode()
-        except ScenarioError as exc:
-            raise CliError(option_message(exc)) from None
-        print(banner, file=sys.stderr)
-        return node
-
-    return make

@@ -86,11 +86,17 @@ def test_banner_counts_only_robot_processes(tmp_path: Path) -> None:
     assert describe_layout(prepare(opts), single_process=False) == "sim + 3 robot processes + recorder"
 
 
-def test_misspelled_ros_parameter_is_one_line_and_exit_2() -> None:
-    out = amphi("robot", "--scenario", str(CONFIG / "paper_fig8.yaml"), "--id", "1", "--allow-gamma-above-bound",
-                "--domain-id", str(orchestrator.pick_domain_id()), "--ros-args", "-p", "typo:=1")
+@pytest.mark.parametrize(("command", "parameter"), [
+    (["robot", "--id", "1"], "typo:=1"), (["robot", "--id", "1"], "measurement_timeout_s:=abc"),
+    (["sim", "--run-dir", "{run}"], "command_timeout_s:=-1")])
+def test_a_bad_ros_parameter_is_one_line_and_exit_2(tmp_path: Path, command: list[str], parameter: str) -> None:
+    # the whole stderr: once the banner came first and the node's own "error: ..." (no "amphi:") after it
+    out = amphi(*[a.format(run=tmp_path / "run") for a in command], "--scenario", str(CONFIG / "paper_fig8.yaml"),
+                "--allow-gamma-above-bound", "--domain-id", str(orchestrator.pick_domain_id()), "--ros-args", "-p",
+                parameter)
     assert out.returncode == 2
-    assert "typo" in one_error_line(out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"amphi: error: {parameter.split(':=')[0]}"), out.stderr
 
 
 def test_robot_alone_on_its_domain_says_whom_it_waits_for_then_gives_up() -> None:
