@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from amphi_cli.common import CliError
-from amphi_cli.nodes import _common, _prepare_dir, _resolve, _set_environment
+from amphi_cli.nodes import _common, _prepare_dir, _resolve, _set_environment, announced
 
 if TYPE_CHECKING:
     from amphi_formation.scenario import Scenario
@@ -100,11 +100,13 @@ def _run_node(args: argparse.Namespace, sc: Scenario) -> int:
                               perception_params(scenario_file, rid, args.mode, directory, args.realtime_factor,
                                                 args.calibration))
         _set_environment(args, directory, large_data=True, image_reader=True)
-        print(f"amphi perception: robot {rid} of {sc.name} ({args.mode}), parameters {params}", file=sys.stderr)
-        from amphi_ros.perception_node import main as perception_main
+        banner = f"amphi perception: robot {rid} of {sc.name} ({args.mode}), parameters {params}"
+        from amphi_ros.perception_node import PerceptionNode
+        from amphi_ros.runtime import run_node
 
-        return perception_main(["amphi-perception", "--ros-args", "--params-file", str(params),
-                                "-r", f"__ns:={topics.robot_namespace(rid)}", *getattr(args, "ros_args", [])])
+        return run_node(announced(banner, PerceptionNode),
+                        ["amphi-perception", "--ros-args", "--params-file", str(params),
+                         "-r", f"__ns:={topics.robot_namespace(rid)}", *getattr(args, "ros_args", [])])
     finally:
         if temporary:
             shutil.rmtree(directory, ignore_errors=True)

@@ -88,10 +88,11 @@ def test_banner_counts_only_robot_processes(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("command", "parameter"), [
     (["robot", "--id", "1"], "typo:=1"), (["robot", "--id", "1"], "measurement_timeout_s:=abc"),
-    (["sim", "--run-dir", "{run}"], "command_timeout_s:=-1")])
+    (["sim", "--run-dir", "{run}"], "command_timeout_s:=-1"), (["perception", "--id", "1"], "typo:=1")])
 def test_a_bad_ros_parameter_is_one_line_and_exit_2(tmp_path: Path, command: list[str], parameter: str) -> None:
     # the whole stderr: once the banner came first and the node's own "error: ..." (no "amphi:") after it
-    out = amphi(*[a.format(run=tmp_path / "run") for a in command], "--scenario", str(CONFIG / "paper_fig8.yaml"),
+    scenario = CONFIG / ("images_triangle.yaml" if command[0] == "perception" else "paper_fig8.yaml")
+    out = amphi(*[a.format(run=tmp_path / "run") for a in command], "--scenario", str(scenario),
                 "--allow-gamma-above-bound", "--domain-id", str(orchestrator.pick_domain_id()), "--ros-args", "-p",
                 parameter)
     assert out.returncode == 2
