@@ -82,6 +82,8 @@ def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
             raise CliError(f"--sweep {shown!r}: start and stop must be finite numbers")
         if count < 1:
             raise CliError(f"--sweep {shown!r}: count must be at least 1")
+        if key.strip() in (k for k, _ in out):  # two ranges of one key: a grid of duplicate points, mislabelled
+            raise CliError(f"--sweep {key.strip()}: given twice (one range per key)")
         points *= count
         if points > MAX_SWEEP_POINTS:  # checked before any array is made: 100,000,000 values are 0.8 GB
             raise CliError(f"--sweep: a grid of more than {MAX_SWEEP_POINTS:,} points")

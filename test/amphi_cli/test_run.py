@@ -231,6 +231,26 @@ def test_signal_stops_every_child_within_5_s(tmp_path: Path, sig: signal.Signals
     assert owned_shm_left(run_dir) == []
 
 
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_run_interrupted_before_it_starts_exits_with_the_signal(tmp_path: Path, sig: signal.Signals,
+                                                                   status: int) -> None:
+    # the sim had written nothing: its missing summary was an internal error (exit 70) after "interrupted by"
+    run_dir, err = tmp_path / "run", tmp_path / "stderr.txt"
+    with err.open("wb") as err_f:
+        proc = subprocess.Popen(amphi("run", str(CONFIG / "paper_fig8.yaml"), "--domain-id", str(domain()),
+                                      "--run-dir", str(run_dir), "--json", str(tmp_path / "s.json")),
+                                stdout=subprocess.DEVNULL, stderr=err_f, env=env(), cwd=tmp_path)
+    try:
+        wait_for(lambda: (run_dir / "pids.json").exists(), READY_WAIT_S, "the children", proc, err)
+        proc.send_signal(sig)
+        rc = proc.wait(timeout=10)
+    finally:
+        kill_all(run_dir, proc)
+    text = err.read_text()
+    assert rc == status and "internal error" not in text and f"interrupted by {sig.name}" in text, text
+    assert not (tmp_path / "s.json").exists()
+
+
 def test_an_interrupted_run_leaves_the_samples_it_ran(tmp_path: Path) -> None:
     # nothing lost on Ctrl-C: the sim writes the samples it integrated, amphi run prints their table and --json
     out_json = tmp_path / "summary.json"

@@ -67,6 +67,12 @@ def test_every_point_is_checked_before_any_runs(sweep: str, named: str, reason: 
     assert ran == [] and not out.exists()
 
 
+def test_a_key_swept_twice_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    # it ran a grid of duplicate points under two columns of the same key (seeds 5, 6, 5, 6; never 0 or 1)
+    assert main(["simulate", str(CONFIG / "paper_fig8.yaml"), "--sweep", "seed=0:1:2", "--sweep", "seed=5:6:2"]) == 2
+    assert capsys.readouterr().err == "amphi: error: --sweep seed: given twice (one range per key)\n"
+
+
 def test_gamma_opt_in_reaches_every_point(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["simulate", str(CONFIG / "paper_tuned.yaml"), "--set", "duration=1", "--sweep",
                  "trigger.gamma=0.3:0.5:2", "--jobs", "1", "--allow-gamma-above-bound"]) == 0

@@ -273,9 +273,12 @@ def _report_stop(opts: RunOptions, sup: Supervisor, sigs: _Signals, outcome: Run
 def _interrupted_summary(plan: RunPlan, opts: RunOptions, out: IO[str], err: IO[str]) -> RunSummary | None:
     """An interrupted run's table and ``--json``: the samples the sim had integrated, which it writes on SIGINT
     (``SimNode.interrupted``); None if it wrote nothing (interrupted before the start, or killed)."""
+    if not (plan.run_dir / SUMMARY_FILE).is_file():  # interrupted before the sim had run a sample
+        return None
     try:
         summary = read_summary(plan.run_dir)
-    except (OSError, ValueError, KeyError, TypeError):
+    except RunError as exc:
+        say(err, f"amphi run: {exc}")
         return None
     samples = summary.extra.get("interrupted_at_sample")
     if not isinstance(samples, int):
