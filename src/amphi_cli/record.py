@@ -12,6 +12,7 @@ a hand-started node does (``--domain-id``, ``--discovery-range``, default LOCALH
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 from collections.abc import Callable
@@ -71,8 +72,11 @@ def run(args: argparse.Namespace) -> int:
     def make(should_stop: Callable[[], bool]) -> recorder_node.RecorderNode:
         if not args.scenario:
             print("amphi: discovering topics ...", file=sys.stderr)
+        # a name of its own: beside `amphi run --record`, a second /recorder was that run's recorder forged
+        # (an intruder on /diagnostics: the run exited 5)
         return recorder_node.RecorderNode(bag, args.scenario or "", args.topics, args.mode or "lockstep",
-                                          args.split_seconds, images=args.images, should_stop=should_stop)
+                                          args.split_seconds, images=args.images, should_stop=should_stop,
+                                          node_name=f"{recorder_node.NODE_NAME}_{os.getpid()}")
 
     def started(node: recorder_node.RecorderNode) -> None:
         print(f"amphi: recording {len(node.topics)} topics into {bag} (Ctrl-C to stop)", file=sys.stderr)

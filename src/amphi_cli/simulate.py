@@ -66,7 +66,7 @@ def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
     """``key=a:b:n`` → (key, n values from a to b)."""
     import numpy as np  # imported here: `amphi simulate --help` loads no numpy
 
-    out = []
+    out: list[tuple[str, np.ndarray]] = []
     points = 1
     for item in items:
         shown = item if len(item) <= 80 else item[:79] + "…"

@@ -153,7 +153,7 @@ class RecorderNode(Node):
         self._now = self.get_clock().now
         self._subs = self._subscribe(record)
         self._waited_for = [s for s, t in zip(self._subs, record, strict=True) if t.expect_publisher]
-        self.status = NodeStatus(self, NODE_NAME, lambda: self._now().nanoseconds)
+        self.status = NodeStatus(self, node_name, lambda: self._now().nanoseconds)
         self._state = WAITING
         self._unmatched: list[str] = []
         self._error: str | None = None

@@ -367,9 +367,12 @@ def test_amphi_record_discovers_topics_from_the_graph(tmp_path: Path) -> None:
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     states: list[str] = []
-    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
-                             lambda m: states.extend(kv.value for s in m.status for kv in s.values
-                                                     if kv.key == "state"), qos.diagnostics_qos())
+    names: set[str] = set()
+
+    def on_status(m: DiagnosticArray) -> None:
+        states.extend(kv.value for s in m.status for kv in s.values if kv.key == "state")
+        names.update(s.name for s in m.status)
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_status, qos.diagnostics_qos())
     start_pub = node.create_publisher(Header, topics.START, qos.latched_qos())
     pose_pub = node.create_publisher(PoseStamped, topics.pose_topic(1), qos.pose_qos())
     start_pub.publish(start_msg(0, "standalone"))  # latched: recorded although published before the recorder
@@ -401,6 +404,8 @@ def test_amphi_record_discovers_topics_from_the_graph(tmp_path: Path) -> None:
     assert xs == [float(k) for k in range(50)]
     output = (tmp_path / "record.log").read_text()
     assert "Topic information:" in output  # the bag summary at the end
+    # a name of its own: a second /recorder beside `amphi run --record` was that run's recorder, forged (exit 5)
+    assert names == {f"/recorder_{proc.pid}"}, names
 
 
 # ---------------------------------------------------------------------------------------- amphi run --record
