@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 from amphi_cli.common import CliError
 from amphi_cli.nodes import _common, _prepare_dir, _resolve, _set_environment, announced
+from amphi_cli.outputs import output_file
 
 if TYPE_CHECKING:
     from amphi_formation.scenario import Scenario
@@ -77,6 +78,12 @@ def run(args: argparse.Namespace) -> int:
         if args.rectify or args.out:
             raise CliError("--rectify and --out are for offline use (--images or --bag)")
         return _run_node(args, sc)
+    if args.out is not None:  # before the work, as every command's output paths (amphi_cli.outputs)
+        if Path(args.out).suffix.lower() not in (".csv", ".json"):
+            raise CliError(f"--out {args.out}: expected a .csv or .json file")
+        output_file(args.out, "--out")
+        if args.bag is not None and Path(args.out).resolve().is_relative_to(Path(args.bag).resolve()):
+            raise CliError(f"--out {args.out}: inside the bag --bag {args.bag} (it would change the bag)")
     try:
         return _run_offline(args, sc)
     except ScenarioError as exc:

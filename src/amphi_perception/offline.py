@@ -136,7 +136,6 @@ def perceive_frames(perceiver: Perceiver, frames: Iterable[Frame], sizes: Sequen
 def write_rows(path: str | Path, rows: Sequence[Row], perceiver: Perceiver) -> Path:
     """CSV (``.csv``) or JSON (``.json``: the rows and the reject counts) of the detections."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     if p.suffix.lower() == ".json":
         p.write_text(json.dumps({"robot": perceiver.robot_id, "frames": perceiver.cost.frames,
                                  "rejected": perceiver.rejects.as_dict(),

@@ -115,6 +115,12 @@ def test_bag_of_image_topics_gives_the_pipelines_measurements(tmp_path: Path, fr
     (["--scenario", TRIANGLE, "--id", "1", "--images", "."], "no stereo pairs"),
     (["--scenario", TRIANGLE, "--id", "1", "--bag", "."], "not a rosbag2 bag"),
     (["--scenario", TRIANGLE, "--id", "1", "--images", ".", "--calibration", "/nonexistent"], "--calibration"),
+    # --out is checked before the work (it was written at the end, its missing directories made, and a path in
+    # the bag overwrote the bag's metadata.yaml)
+    (["--scenario", TRIANGLE, "--id", "1", "--images", ".", "--out", "/nonexistent/dir/p.json"], "does not exist"),
+    (["--scenario", TRIANGLE, "--id", "1", "--images", ".", "--out", "p.txt"], ".csv or .json"),
+    (["--scenario", TRIANGLE, "--id", "1", "--bag", ".", "--out", "metadata.yaml"], ".csv or .json"),
+    (["--scenario", TRIANGLE, "--id", "1", "--bag", ".", "--out", "p.csv"], "inside the bag"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_path: Path,
                                           capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
