@@ -133,15 +133,32 @@ def _start(fn: Callable[[T], R], tasks: Sequence[T], where: Workers, who: str,
     jobs = min(where.jobs, len(tasks))
     if jobs <= 1:
         return map(fn, tasks)
-    # leaving the ExitStack terminates the workers (Pool.__exit__), also on error or Ctrl-C
-    pool = cleanup.enter_context(pool_context().Pool(jobs, initializer=_ignore_sigint))
+    # leaving the ExitStack terminates the workers (Pool.__exit__), also on error or Ctrl-C; just before, the workers
+    # are told that the SIGTERM coming is the pool's
+    context = pool_context()
+    stopping = context.Value("b", 0, lock=False)
+    pool = cleanup.enter_context(context.Pool(jobs, initializer=_worker_signals, initargs=(stopping,)))
+    cleanup.callback(setattr, stopping, "value", 1)
     return pool.imap_unordered(fn, tasks)
 
 
-def _ignore_sigint() -> None:
-    # a pool worker: Ctrl-C reaches the whole process group, and the parent alone handles it (terminating the pool);
-    # a worker's own KeyboardInterrupt would print a traceback
+_STOPPING: Any = None  # a pool worker's flag: the pool is being terminated (set by the parent)
+
+
+def _worker_signals(stopping: Any) -> None:
+    """A pool worker's signals: Ctrl-C and a SIGTERM sent to the whole process group reach the parent, which alone
+    stops the pool (a worker's own KeyboardInterrupt would print a traceback, and a worker killed while it waits for
+    a task holds the pool's queue lock for ever: the parent's terminate then hangs). Only the pool's own terminate,
+    once ``stopping`` is set, ends a worker."""
+    global _STOPPING
+    _STOPPING = stopping
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _worker_sigterm)
+
+
+def _worker_sigterm(signum: int, frame: object) -> None:
+    if _STOPPING is not None and _STOPPING.value:
+        os._exit(128 + signum)
 
 
 def _dask_start(fn: Callable[[T], R], tasks: Sequence[T], address: str, who: str,

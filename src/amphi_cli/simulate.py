@@ -9,6 +9,7 @@ import json
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -177,10 +178,27 @@ def check_tasks(tasks: list[SweepTask]) -> None:
 
 
 class SweepResult(NamedTuple):
-    """The rows of the points that ran (grid order) and whether Ctrl-C stopped the sweep first."""
+    """The rows of the points that ran (grid order) and the signal (SIGINT, SIGTERM) that stopped the sweep first."""
 
     rows: list[dict[str, Any]]
-    interrupted: bool
+    interrupted: signal.Signals | None
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM during a sweep: stopped as Ctrl-C is, keeping the points that ran."""
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM raises ``_Terminated`` in this process while the sweep runs (its pool workers reset it)."""
+    def on_term(signum: int, frame: object) -> None:
+        raise _Terminated
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_tasks(tasks: list[SweepTask], where: Workers) -> SweepResult:
@@ -188,14 +206,16 @@ def run_tasks(tasks: list[SweepTask], where: Workers) -> SweepResult:
     On Ctrl-C: the rows that finished (the workers are stopped, what is pending cancelled)."""
     rows: dict[int, dict[str, Any]] = {}
     try:
-        with contextlib.closing(run_map(sweep_point, tasks, where, who="amphi simulate")) as results:
+        with _sigterm_interrupts(), contextlib.closing(run_map(sweep_point, tasks, where,
+                                                               who="amphi simulate")) as results:
             for index, row in results:
                 if isinstance(row, str):
                     raise CliError(row)
                 rows[index] = row
-    except KeyboardInterrupt:
-        return SweepResult([rows[i] for i in sorted(rows)], interrupted=True)
-    return SweepResult([rows[i] for i in range(len(tasks))], interrupted=False)
+    except KeyboardInterrupt as exc:
+        stopped_by = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
+        return SweepResult([rows[i] for i in sorted(rows)], interrupted=stopped_by)
+    return SweepResult([rows[i] for i in range(len(tasks))], interrupted=None)
 
 
 def format_sweep(rows: list[dict[str, Any]], keys: list[str]) -> str:
@@ -232,7 +252,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     result = run_tasks(tasks, where)
     report_sweep(result, [k for k, _ in axes], len(tasks), args.json,
                  f"on {where.describe()} in {time.perf_counter() - started:.1f} s")
-    return EXIT_SIGNAL_BASE + int(signal.SIGINT) if result.interrupted else 0
+    return 0 if result.interrupted is None else EXIT_SIGNAL_BASE + int(result.interrupted)
 
 
 def report_sweep(result: SweepResult, keys: list[str], points: int, json_path: str | None, took: str) -> None:
@@ -240,12 +260,12 @@ def report_sweep(result: SweepResult, keys: list[str], points: int, json_path: s
     when Ctrl-C stopped the sweep (``took``: where and how long, for the summary)."""
     rows = result.rows
     print(format_sweep(rows, keys))
-    if result.interrupted:
+    if result.interrupted is not None:
         print(f"interrupted: {len(rows)} of {points} points ran")  # with the table: it is partial
         say_error(f"interrupted: {len(rows)} of {points} runs {took}", prefix="amphi: ")
     else:
         print(f"{len(rows)} runs {took}", file=sys.stderr)
     if json_path:
         table: Any = {"partial": True, "points_ran": len(rows), "points": points, "rows": rows} \
-            if result.interrupted else rows  # complete: the list of rows, as before
+            if result.interrupted is not None else rows  # complete: the list of rows, as before
         Path(json_path).write_text(json.dumps(table, indent=2))

@@ -95,8 +95,10 @@ def _wait_for(stream: IO[bytes], pattern: str, timeout_s: float) -> str:
     return seen.decode(errors="replace")
 
 
-@pytest.mark.parametrize("jobs", ["1", "2"])
-def test_ctrl_c_keeps_the_points_that_ran(jobs: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("jobs", "sig", "group"), [
+    ("1", signal.SIGINT, True), ("2", signal.SIGINT, True),  # Ctrl-C
+    ("2", signal.SIGTERM, False), ("2", signal.SIGTERM, True)])  # kill PID, and a stop of the whole group
+def test_ctrl_c_keeps_the_points_that_ran(jobs: str, sig: signal.Signals, group: bool, tmp_path: Path) -> None:
     # 30 points of ~0.5 s each: SIGINT once one is done, long before the last
     out = tmp_path / "sw.json"
     cmd = [sys.executable, "-m", "amphi_cli.main", "simulate", str(CONFIG / "paper_fig8.yaml"), "--set",
@@ -109,7 +111,7 @@ def test_ctrl_c_keeps_the_points_that_ran(jobs: str, tmp_path: Path) -> None:
     try:
         assert proc.stderr is not None
         err = _wait_for(proc.stderr, r"\] [1-9][0-9]*/30 runs", timeout_s=60)
-        os.killpg(proc.pid, signal.SIGINT)
+        (os.killpg if group else os.kill)(proc.pid, sig)
         seen = max(int(n) for n in re.findall(r"\] ([0-9]+)/30 runs", err))
         stdout, rest = proc.communicate(timeout=30)
     finally:
@@ -118,7 +120,7 @@ def test_ctrl_c_keeps_the_points_that_ran(jobs: str, tmp_path: Path) -> None:
         proc.wait()
     err += rest.decode()
     table = stdout.decode().splitlines()
-    assert proc.returncode == 130, err
+    assert proc.returncode == 128 + int(sig), err
     ran = int(re.fullmatch(r"interrupted: (\d+) of 30 points ran", table[-1])[1])  # type: ignore[index]
     assert seen <= ran < 30 and len(table) == 1 + ran + 1  # the header, the points, the partial mark
     said = [line for line in re.split(r"[\r\n]", err) if line.strip() and not line.startswith("[")]  # no bar
