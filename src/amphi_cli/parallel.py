@@ -7,8 +7,8 @@ process; else a ``multiprocessing`` pool) or ``Workers(dask=ADDRESS)``: a runnin
 A task and ``fn`` must be picklable, and on a cluster ``fn`` must be importable on every worker (amphi installed
 there, the same version): the work shipped is the task itself, so scenario files need not exist on the workers when
 the task carries the scenario's text (``amphi simulate --sweep`` does). Ctrl-C (KeyboardInterrupt) reaches the caller
-with the results yielded so far kept: the pool is terminated (its workers ignore SIGINT) or the pending Dask tasks
-cancelled.
+with the results yielded so far kept: the pool is terminated (its workers leave SIGINT and a group's SIGTERM to the
+parent) or the pending Dask tasks cancelled.
 
 ``dask`` and ``distributed`` are imported only when a Dask address is given (the ``dask`` extra).
 """
