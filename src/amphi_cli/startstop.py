@@ -235,8 +235,9 @@ def run_stop(args: argparse.Namespace) -> int:
     try:
         stamp = time.time_ns()
         ros.stop_pub.publish(stop_msg(stamp, True))
-        print(f"amphi stop: /formation/stop published (ROS_DOMAIN_ID {ros.domain_id}); every thruster zero, every "
-              "robot holds until `amphi start`", file=sys.stderr)
+        # what the stop does is said once a node has it (below), not before
+        print(f"amphi stop: /formation/stop published (ROS_DOMAIN_ID {ros.domain_id}); waiting for the nodes to take "
+              "it", file=sys.stderr)
         deadline = time.monotonic() + args.timeout  # discovery first: the latched stop reaches every match
         while not (ros.stop_pub.get_subscription_count() and ros.stop_pub.wait_for_all_acked(Duration())):
             if time.monotonic() > deadline:
@@ -254,7 +255,8 @@ def run_stop(args: argparse.Namespace) -> int:
             ros.spin(0.1)
         ros.stop_pub.wait_for_all_acked(Duration(seconds=1))
         confirmed = sorted(n for n, v in ros.status.items() if v.get("stopped") == "True")
-        print(f"amphi stop: received by {ros.stop_pub.get_subscription_count()} subscriptions; holding: "
+        print(f"amphi stop: received by {ros.stop_pub.get_subscription_count()} subscriptions: every thruster zero, "
+              f"every robot holds until `amphi start`; holding: "
               f"{', '.join(confirmed) if confirmed else 'no node confirmed yet'}", file=sys.stderr)
         if pending:
             print(f"amphi stop: warning: not confirmed within --timeout {args.timeout:g} s: {', '.join(pending)} "

@@ -45,8 +45,9 @@ class ThrusterOptions:
         if not (math.isfinite(self.period_s) and 0.001 <= self.period_s <= 1.0):
             raise ScenarioError("period_s", f"must be in [0.001, 1] s, got {self.period_s:g}")
         if not (math.isfinite(self.watchdog_s) and self.watchdog_s >= 2 * self.period_s):
-            raise ScenarioError("watchdog_s", f"must be at least two control periods ({2 * self.period_s:g} s), "
-                                f"got {self.watchdog_s:g}")
+            # named with the period: a --period alone can make the default watchdog too short
+            raise ScenarioError("watchdog_s", f"must be at least two control periods (2 × period {self.period_s:g} s "
+                                f"= {2 * self.period_s:g} s), got {self.watchdog_s:g}")
 
 
 @dataclass

@@ -162,7 +162,8 @@ def test_bad_port_and_a_type_without_thrusters_are_one_line_errors() -> None:
 
 
 @pytest.mark.parametrize(("option", "value", "line"), [
-    ("--watchdog", "0.01", "amphi: error: --watchdog: must be at least two control periods (0.04 s), got 0.01"),
+    ("--watchdog", "0.01",
+     "amphi: error: --watchdog: must be at least two control periods (2 × period 0.02 s = 0.04 s), got 0.01"),
     ("--watchdog", "nan", "amphi: error: --watchdog: must be at least two control periods"),
     ("--period", "0", "amphi: error: --period: must be in [0.001, 1] s, got 0"),
     ("--baud", "-5", "amphi: error: --baud: expected a rate in 1..4000000"),
