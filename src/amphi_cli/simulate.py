@@ -103,7 +103,13 @@ def run(args: argparse.Namespace) -> int:
     plots = output_dir(args.plots, "--plots")  # before the simulation, not after it
     sc = load(args.scenario, args.set, gamma_check(args.allow_gamma_above_bound))
     started = time.perf_counter()
-    result = run_batch(sc, trajectory=True if plots is not None else None)  # plots need the trajectory
+    # plots need the trajectory; a long run shows its progress, and Ctrl-C keeps the samples it ran
+    progress = RunProgress(sc.samples, sc.dt)
+    result = run_batch(sc, trajectory=True if plots is not None else None, progress=progress)
+    progress.finish()
+    interrupted = result.samples < sc.samples
+    if interrupted:
+        result.summary.extra["interrupted_at_sample"] = result.samples
     result.summary.extra["mode"] = "batch"  # the key the sim node writes (lockstep | realtime)
     if result.lost is not None:  # the lost-edge rule is on (docs/design.md §17): samples each edge spent lost
         result.summary.extra["lost_edge_samples"] = {e.edge: int(n) for e, n in zip(result.summary.edges,
@@ -117,7 +123,42 @@ def run(args: argparse.Namespace) -> int:
 
         for path in write_all(result, plots):
             print(f"wrote {path}", file=sys.stderr)
+    if interrupted:
+        say_error(f"interrupted: the table covers the {result.samples} of {sc.samples} samples run "
+                  f"({result.samples * sc.dt:g} of {sc.samples * sc.dt:g} s)", prefix="amphi: ")
+        return EXIT_SIGNAL_BASE + int(signal.SIGINT)
     return outcome_status(result.summary, args)
+
+
+class RunProgress:
+    """A long single run's progress on stderr (``run_batch``'s ``progress``): nothing for its first
+    ``QUIET_S`` seconds, then a line every ``EVERY_S`` (rewritten in place on a terminal)."""
+
+    QUIET_S, EVERY_S = 2.0, 5.0
+
+    def __init__(self, samples: int, dt: float) -> None:
+        self.samples, self.dt = samples, dt
+        self.started = self.shown = time.monotonic()
+        self.tty = sys.stderr.isatty()
+        self._open = False  # a terminal line without its newline yet
+
+    def __call__(self, k: int) -> None:
+        now = time.monotonic()
+        if now - self.started < self.QUIET_S or now - self.shown < (1.0 if self.tty else self.EVERY_S):
+            return
+        self.shown = now
+        line = (f"amphi simulate: t = {k * self.dt:.1f} / {self.samples * self.dt:g} s "
+                f"({100 * k / self.samples:.0f} %), {now - self.started:.0f} s (Ctrl-C keeps the samples run)")
+        sys.stderr.write(f"\r\x1b[K{line}" if self.tty else line + "\n")
+        sys.stderr.flush()
+        self._open = self.tty
+
+    def finish(self) -> None:
+        """End the terminal's progress line, if one is shown."""
+        if self._open:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            self._open = False
 
 
 SweepTask = tuple[int, str, str, list[Override], bool, dict[str, float]]

@@ -14,6 +14,8 @@ elementwise alike and summed in the same order, so this path gives the same bits
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -89,19 +91,26 @@ def uses_neighbour_search(sc: Scenario) -> bool:
     return sc.n > NEIGHBOUR_SEARCH_ABOVE and sc.sensing.spec.exact and sc.heading.static and not sc.safety.enabled
 
 
-def run_batch(sc: Scenario, trajectory: bool | None = None) -> RunResult:
+PROGRESS_EVERY = 16  # samples between two calls of run_batch's ``progress`` (a sample can take 30 ms: images)
+
+
+def run_batch(sc: Scenario, trajectory: bool | None = None, progress: Callable[[int], None] | None = None
+              ) -> RunResult:
     """Simulate ``sc`` for N = T/dt samples with the step order of docs/design.md §7.
 
     ``trajectory``: keep the positions and commands (default: ``amphi_formation.scenario.keeps_trajectory``); without
     them the state metrics are streamed (``amphi_formation.state_metrics``) and the result holds the summary, the
-    events and the final state only.
+    events and the final state only. ``progress(k)``: called every ``PROGRESS_EVERY`` samples with the sample about
+    to run. A KeyboardInterrupt during the samples of a run that keeps its trajectory returns the K < N samples
+    completed (``result.samples``); a streamed run re-raises it.
     """
-    return run_batch_with(sc, neighbour_search=uses_neighbour_search(sc), trajectory=trajectory)
+    return run_batch_with(sc, neighbour_search=uses_neighbour_search(sc), trajectory=trajectory, progress=progress)
 
 
-def run_batch_with(sc: Scenario, *, neighbour_search: bool, trajectory: bool | None = None) -> RunResult:
+def run_batch_with(sc: Scenario, *, neighbour_search: bool, trajectory: bool | None = None,
+                   progress: Callable[[int], None] | None = None) -> RunResult:
     """``run_batch`` with the perception path chosen by the caller (both give the same bits)."""
-    # One function on purpose (75 lines): the per-sample loop is Table I's step order (docs/design.md §7) over
+    # One function on purpose (90 lines): the per-sample loop is Table I's step order (docs/design.md §7) over
     # local variables; split into calls, its order is harder to check against the design and every call costs
     # at 10,000 robots × 6000 samples.
     N, n, m = sc.samples, sc.n, sc.m
@@ -132,46 +141,61 @@ def run_batch_with(sc: Scenario, *, neighbour_search: bool, trajectory: bool | N
     last_u: NDArray[np.float64] | None = None
     cmd_body = np.zeros((B, 3))
     psi_fixed, yaw_fixed = _Fixed(psi), _Fixed(yaw)  # cos/sin while the heading arrays stay the same objects
-    for k in range(N):
-        if stream is not None:
-            stream.add(p)
-        elif positions is not None:
-            positions[k] = p
-        if (reshape := sc.reshape_at.get(k)) is not None:
-            ctrl.set_targets(reshape.targets, k)
-            changes.append(TargetChange(k, reshape.targets))
-        if imu is not None:
-            psi = quaternion_to_yaw(imu.read(yaw))
-        if pairs is None:
-            rel_body, valid = sensing.measure(p, yaw)
-            out = ctrl.step(k, measurements_to_world(rel_body, psi), valid, psi)
-        else:
-            out = ctrl.step_pairs(k, *pairs.measure(p))
-        if len(out.fired):
-            events[k, out.fired] = True
-        if len(out.missing):
-            missing[out.missing] += 1
-        if commands is not None:
-            commands[k] = out.u
-        if filtered is not None and out.filtered is not None:
-            filtered[k] = out.filtered
-        # the controller hands back the same array while the command holds; with an unchanged heading and no turn
-        # the body-frame command is then the one of the last sample (and nothing changed for cmd_vel)
-        if out.u is not last_u or out.rate is not None or imu is not None:
-            if psi is not psi_fixed.yaw_of:
-                psi_fixed = _Fixed(psi)
-            cmd_body = command_to_body(out.u, psi_fixed.yaw)
-            sends.add(k, cmd_body, out.rate)
-            last_u = out.u
-        if yaw is not yaw_fixed.yaw_of:
-            yaw_fixed = _Fixed(yaw)
-        p = integrate(p, idx, cmd_body, yaw if plant is not None else yaw_fixed.yaw, scripted, sc, (k + 1) * sc.dt,
-                      plant)
-        if out.rate is not None:
-            yaw = integrate_yaw(yaw, out.rate, sc.dt)
-            psi = psi if imu is not None else advance_yaw(psi, out.rate, sc.dt)  # dead reckoning
-        if yaws is not None:
-            yaws[k + 1] = yaw
+    done, p_done = 0, p  # samples completed, and the state after them (Ctrl-C keeps those)
+    try:
+        for k in range(N):
+            if progress is not None and k % PROGRESS_EVERY == 0:
+                progress(k)
+            if stream is not None:
+                stream.add(p)
+            elif positions is not None:
+                positions[k] = p
+            if (reshape := sc.reshape_at.get(k)) is not None:
+                ctrl.set_targets(reshape.targets, k)
+                changes.append(TargetChange(k, reshape.targets))
+            if imu is not None:
+                psi = quaternion_to_yaw(imu.read(yaw))
+            if pairs is None:
+                rel_body, valid = sensing.measure(p, yaw)
+                out = ctrl.step(k, measurements_to_world(rel_body, psi), valid, psi)
+            else:
+                out = ctrl.step_pairs(k, *pairs.measure(p))
+            if len(out.fired):
+                events[k, out.fired] = True
+            if len(out.missing):
+                missing[out.missing] += 1
+            if commands is not None:
+                commands[k] = out.u
+            if filtered is not None and out.filtered is not None:
+                filtered[k] = out.filtered
+            # the controller hands back the same array while the command holds; with an unchanged heading and no turn
+            # the body-frame command is then the one of the last sample (and nothing changed for cmd_vel)
+            if out.u is not last_u or out.rate is not None or imu is not None:
+                if psi is not psi_fixed.yaw_of:
+                    psi_fixed = _Fixed(psi)
+                cmd_body = command_to_body(out.u, psi_fixed.yaw)
+                sends.add(k, cmd_body, out.rate)
+                last_u = out.u
+            if yaw is not yaw_fixed.yaw_of:
+                yaw_fixed = _Fixed(yaw)
+            p = integrate(p, idx, cmd_body, yaw if plant is not None else yaw_fixed.yaw, scripted, sc, (k + 1) * sc.dt,
+                          plant)
+            if out.rate is not None:
+                yaw = integrate_yaw(yaw, out.rate, sc.dt)
+                psi = psi if imu is not None else advance_yaw(psi, out.rate, sc.dt)  # dead reckoning
+            if yaws is not None:
+                yaws[k + 1] = yaw
+            done, p_done = k + 1, p
+    except KeyboardInterrupt:
+        if positions is None or done == 0:  # streamed metrics cover whole runs only; no sample: nothing to keep
+            raise
+        N, p = done, p_done
+        positions[N] = p
+        events, commands = events[:N], None if commands is None else commands[:N]
+        yaws = None if yaws is None else yaws[:N + 1]
+        filtered = None if filtered is None else filtered[:N]
+        changes = [c for c in changes if c.start < N]
+        positions = positions[:N + 1]
     if stream is not None:
         stream.add(p)
     elif positions is not None:

@@ -128,3 +128,29 @@ def test_ctrl_c_keeps_the_points_that_ran(jobs: str, sig: signal.Signals, group:
     data = json.loads(out.read_text())
     assert data["partial"] is True and data["points_ran"] == ran and data["points"] == 30
     assert [f"{r['trigger.sigma']:.4g}" for r in data["rows"]] == [line.split()[0] for line in table[1:-1]]
+
+
+def test_ctrl_c_of_one_long_run_keeps_its_samples(tmp_path: Path) -> None:
+    # a single `amphi simulate` of ~40 s showed nothing and Ctrl-C kept nothing; now its progress from 2 s on and,
+    # on Ctrl-C, the table and --json of the samples run
+    out = tmp_path / "run.json"
+    cmd = [sys.executable, "-m", "amphi_cli.main", "simulate", str(CONFIG / "paper_tuned.yaml"), "--set",
+           "duration=4000", "--json", str(out)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        assert proc.stderr is not None
+        err = _wait_for(proc.stderr, r"amphi simulate: t = [0-9.]+ / 4000 s", timeout_s=60)
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, rest = proc.communicate(timeout=30)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    err += rest.decode()
+    assert proc.returncode == 130, err
+    data = json.loads(out.read_text())
+    k = data["extra"]["interrupted_at_sample"]
+    assert 0 < k == data["samples"] < 400_000 and f"interrupted at sample: {k}" in stdout.decode()
+    assert f"amphi: interrupted: the table covers the {k} of 400000 samples run" in err, err

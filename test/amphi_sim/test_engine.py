@@ -161,3 +161,38 @@ def test_a_deadband_holds_the_field_term_but_never_an_event(remote: bool, order:
         assert not np.any(changed & ~updates & ~near), sc.ids[i]  # nor anything changed without the APF
         plain_changed = np.r_[True, np.any(plain.commands[1:, b] != plain.commands[:-1, b], axis=1)]
         assert changed.sum() < plain_changed.sum(), sc.ids[i]  # the APF did change the commands in between
+
+
+def test_ctrl_c_during_the_samples_keeps_those_run() -> None:
+    # amphi simulate's Ctrl-C: the result of the samples completed, the same bits as a run of just that many
+    sc = load_scenario(CONFIG / "paper_tuned.yaml")
+    calls: list[int] = []
+
+    def progress(k: int) -> None:
+        calls.append(k)
+        if k == 64:
+            raise KeyboardInterrupt
+
+    cut = run_batch(sc, trajectory=True, progress=progress)
+    assert calls == [0, 16, 32, 48, 64] and cut.samples == 64
+    whole = run_batch(load_scenario(CONFIG / "paper_tuned.yaml", {"duration": 64 * sc.dt}), trajectory=True)
+    assert whole.samples == 64
+    assert np.array_equal(cut.trajectory(), whole.trajectory()) and np.array_equal(cut.events, whole.events)
+    assert cut.commands is not None and whole.commands is not None and np.array_equal(cut.commands, whole.commands)
+    assert [(e.events, e.final_error_m) for e in cut.summary.edges] == \
+        [(e.events, e.final_error_m) for e in whole.summary.edges]
+
+
+def test_ctrl_c_of_a_streamed_run_or_before_any_sample_is_not_swallowed() -> None:
+    sc = load_scenario(CONFIG / "paper_tuned.yaml")
+
+    def at(stop: int):  # type: ignore[no-untyped-def]
+        def progress(k: int) -> None:
+            if k == stop:
+                raise KeyboardInterrupt
+        return progress
+
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(sc, trajectory=True, progress=at(0))  # no sample done: nothing to keep
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(sc, trajectory=False, progress=at(32))  # streamed metrics cover whole runs only
