@@ -190,7 +190,8 @@ def format_bag_info(info: BagInfo) -> str:
         lines += _block("Custom data:", custom)
     warnings = []
     if info.unfinished:
-        warnings.append("the writer did not close this bag; run repair to recover its last split")
+        warnings.append("the writer did not close this bag; run repair: it salvages what of the open split reached "
+                        "the disk (often nothing: the writer holds up to a chunk in memory)")
     if info.missing_files:
         warnings.append(f"missing files: {', '.join(info.missing_files)}")
     if info.unlisted_files:

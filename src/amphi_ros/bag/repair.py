@@ -250,7 +250,11 @@ class _Repairer:
                 stem, next_index = split_stem(self.bag, next_index), next_index + 1
             stats = self._recover(scan, stem)
             if stats is None:
-                self.actions.append(FileRepair(path.name, "dropped", 0, scan.error or "no messages"))
+                # an empty open split is the usual case after a kill: the writer holds a chunk in memory until it is
+                # full, so a short or quiet split never reached the disk
+                empty = path.stat().st_size == 0
+                why = "empty: nothing of it reached the disk" if empty else scan.error or "no messages"
+                self.actions.append(FileRepair(path.name, "dropped", 0, why))
             else:
                 self.files.append(stats)
                 taken.add(stats.path)

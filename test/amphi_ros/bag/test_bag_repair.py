@@ -125,6 +125,14 @@ def test_repair_recovers_every_complete_chunk(crashed: Crashed, fraction: float)
         assert not repair(bag).changed  # idempotent
 
 
+def test_an_empty_open_split_is_said_to_be_empty(crashed: Crashed, tmp_path: Path) -> None:
+    # the usual leftover of a killed recorder (the writer holds a chunk in memory): it said "not an MCAP file (bad
+    # magic)", as if something had been damaged
+    report = repair(simulate_crash(crashed, tmp_path, 0))
+    assert [(f.name, f.action, f.detail) for f in report.files if f.action == "dropped"] == \
+        [("run_1.mcap", "dropped", "empty: nothing of it reached the disk")]
+
+
 def test_repair_of_a_healthy_bag_changes_nothing(crashed: Crashed, tmp_path: Path) -> None:
     bag = tmp_path / "run"
     shutil.copytree(crashed.path, bag)
