@@ -19,6 +19,7 @@ from amphi_cli.common import (
     Override,
     add_outcome_options,
     check_outcome_options,
+    clip,
     gamma_check,
     load,
     load_document,
@@ -34,7 +35,6 @@ from amphi_formation.limits import MAX_JOBS, MAX_SWEEP_POINTS
 
 if TYPE_CHECKING:
     import numpy as np
-
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -70,7 +70,7 @@ def parse_sweep(items: list[str]) -> list[tuple[str, np.ndarray]]:
     out: list[tuple[str, np.ndarray]] = []
     points = 1
     for item in items:
-        shown = item if len(item) <= 80 else item[:79] + "…"
+        shown = clip(item)
         try:
             key, rng = item.split("=", 1)
             a, b, n = rng.split(":")

@@ -134,6 +134,7 @@ def _clock(info: BagInfo) -> str:
     """What the receive times count (a bag with messages): sim time, else the recording host's system clock."""
     if info.end_ns < SIM_TIME_BEFORE_NS:
         return SIM_TIME_NOTE
+    # ROS's own clock topic, spelled here: this package reads bags without the message packages amphi_msgs_py loads
     return "system time" + ("" if any(x.name == "/clock" for x in info.topics) else " (no /clock topic)")
 
 
