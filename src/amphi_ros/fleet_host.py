@@ -125,30 +125,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     executor: Any = None
     try:
         try:
-            scenario = load_scenario(opts.scenario) if opts.scenario else None
-            if opts.sim:
-                from amphi_ros.sim_node import SimNode
+            try:
+                scenario = load_scenario(opts.scenario) if opts.scenario else None
+                if opts.sim:
+                    from amphi_ros.sim_node import SimNode
 
-                sim = SimNode(scenario, opts.mode)
-                nodes.append(sim)
-                scenario = sim.scenario
-            nodes += build_nodes(ids, scenario, opts.mode)
-        except (ScenarioError, ValueError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        executor = make_executor(nodes)
-        path = profile_path(f"{PROFILE_NAME}_{'sim' if opts.sim else ids[0]}")
-        # robots run until stopped; with the sim, the process ends with it
-        finishing = nodes[:1] if opts.sim else nodes
-        return profiled(lambda: spin_until_finished(executor, finishing), path)  # type: ignore[arg-type]
-    except (KeyboardInterrupt, ExternalShutdownException):
+                    sim = SimNode(scenario, opts.mode)
+                    nodes.append(sim)
+                    scenario = sim.scenario
+                nodes += build_nodes(ids, scenario, opts.mode)
+            except (ScenarioError, ValueError) as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+            executor = make_executor(nodes)
+            path = profile_path(f"{PROFILE_NAME}_{'sim' if opts.sim else ids[0]}")
+            # robots run until stopped; with the sim, the process ends with it
+            finishing = nodes[:1] if opts.sim else nodes
+            return profiled(lambda: spin_until_finished(executor, finishing), path)  # type: ignore[arg-type]
+        except Exception:
+            if rclpy.ok():
+                raise
+            raise ExternalShutdownException from None  # a call that raced the context's shutdown by SIGINT/SIGTERM
+    except (KeyboardInterrupt, ExternalShutdownException):  # outside: SIGINT's KeyboardInterrupt may come in there
         for node in nodes:
             notify_interrupted(node)  # the sim writes what it has run
         return 0
-    except Exception:
-        if not rclpy.ok():  # a publish that raced the shutdown of the context by SIGINT/SIGTERM
-            return 0
-        raise
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=0.0)

@@ -86,25 +86,27 @@ def run_node(make: Callable[[], Node], argv: Sequence[str] | None) -> int:
     status = 1  # an unexpected exception propagates with status 1 after the teardown
     try:
         try:
-            node = make()
-        except (ScenarioError, ValueError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            status = 2
+            try:
+                node = make()
+            except (ScenarioError, ValueError) as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                status = 2
+                return status
+            executor = make_executor([node])  # AMPHI_EXECUTOR, default the lean wait-set loop
+            runnable: RunnableNode = node  # type: ignore[assignment]
+            status = profiled(lambda: spin_until_finished(executor, [runnable]),
+                              profile_path(node.get_fully_qualified_name()))
             return status
-        executor = make_executor([node])  # AMPHI_EXECUTOR, default the lean wait-set loop
-        runnable: RunnableNode = node  # type: ignore[assignment]
-        status = profiled(lambda: spin_until_finished(executor, [runnable]),
-                          profile_path(node.get_fully_qualified_name()))
-        return status
+        except Exception:
+            if rclpy.ok():
+                raise
+            raise ExternalShutdownException from None  # a call that raced the context's shutdown by SIGINT/SIGTERM
+    # the outer handler: SIGINT's KeyboardInterrupt can come while the inner one runs (rclpy shuts the context
+    # down at once, Python raises at its next bytecode: seen once, a robot that died by SIGINT inside rclpy.ok())
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 0
         notify_interrupted(node)
         return status
-    except Exception:
-        if not rclpy.ok():  # e.g. a publish that raced the shutdown of the context by SIGINT/SIGTERM
-            status = 0
-            return status
-        raise
     finally:
         _bounded_teardown(executor, node, status)
 
